@@ -1,0 +1,159 @@
+"""The `llit-bench` command line: parses arguments and calls the library; nothing else lives here."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import LlitError
+
+
+def _cmd_tasks(args: argparse.Namespace) -> int:
+    from .tasks import get_task, list_tasks
+
+    if args.show:
+        print(json.dumps(get_task(args.show).to_dict(), indent=2))
+        return 0
+    for tid in list_tasks(args.domain):
+        card = get_task(tid)
+        print(
+            f"{tid:42s} obs {len(card.obs_descriptions['space']):3d}  act {len(card.action_descriptions['space']):2d}  horizon {card.horizon:4d}  {card.summary}"
+        )
+    return 0
+
+
+def _cmd_sequences(args: argparse.Namespace) -> int:
+    from .tasks import SEQUENCE_DOCS, SEQUENCES, get_sequence
+
+    for name, doc in SEQUENCE_DOCS.items():
+        tasks = SEQUENCES.get(name) or get_sequence("mixed-6-s0")
+        shown = ", ".join(t.split("/", 1)[1] for t in tasks[:10]) + (" …" if len(tasks) > 10 else "")
+        label = name if name in SEQUENCES else f"{name} (mixed-6-s0 shown)"
+        print(f"{label}: {len(tasks)} tasks; {doc}\n    {shown}")
+    return 0
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from .collect import CollectConfig, collect, register_external, tasks_for
+
+    if args.dataset:
+        entry = register_external(args.dataset, root=args.root, manifest=args.manifest or str(Path(args.manifest_dir) / "external.json"))
+        print(f"accepted {entry['id']} as task {entry['task']} ({entry['episodes']} episodes); manifest updated")
+        return 0
+    tasks = tasks_for(args.sequence, args.task)
+    manifest = args.manifest or str(Path(args.manifest_dir) / f"{args.sequence or 'tasks'}.json")
+    cfg = CollectConfig(
+        tasks=tasks,
+        quality=args.quality,
+        episodes=args.episodes,
+        seed=args.seed,
+        workers=args.workers,
+        horizon=args.horizon,
+        overwrite=args.overwrite,
+        root=args.root,
+        manifest=manifest,
+        progress=not args.no_progress,
+    )
+    written = collect(cfg)
+    print(f"{len(written)} dataset(s) written; manifest {manifest}")
+    return 0
+
+
+def _cmd_datasets(args: argparse.Namespace) -> int:
+    from .manifest import read_manifest, verify_manifest
+
+    paths = [Path(p) for p in args.manifests] or sorted(Path(args.manifest_dir).glob("*.json"))
+    paths = [p for p in paths if p.name != "expert_success.json"]
+    if not paths:
+        raise LlitError(f"no manifests in {args.manifest_dir}; collect first (`llit-bench collect --sequence smoke`)")
+    if args.action == "list":
+        for p in paths:
+            for e in read_manifest(p)["datasets"]:
+                print(
+                    f"{p.name:18s} {e['id']:52s} {e['episodes']:5d} eps {e['steps']:8d} steps {e['size_bytes'] / 1e6:8.1f} MB  {e['sha256'][:12]}"
+                )
+        return 0
+    problems = []
+    for p in paths:
+        try:
+            found = verify_manifest(p, args.root)
+        except (OSError, ValueError) as e:
+            found = [f"{p}: unreadable manifest ({e})"]
+        problems += found
+        n = len(read_manifest(p)["datasets"]) if not found or "unreadable manifest" not in found[0] else 0
+        print(f"{p}: {n - len(found)}/{n} datasets ok")
+    for line in problems:
+        print(line, file=sys.stderr)
+    return 1 if problems else 0
+
+
+def _cmd_experts(args: argparse.Namespace) -> int:
+    from .collect.experts import measure_experts
+    from .collect.runner import tasks_for
+
+    measure_experts(tasks_for(args.sequence, args.task), args.episodes, args.horizons, args.output, workers=args.workers)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="llit-bench", description="Offline continual-RL datasets and benchmark for LLIT.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("tasks", help="list task cards")
+    p.add_argument("--domain", choices=["metaworld", "classic", "box2d", "mujoco"])
+    p.add_argument("--show", metavar="ID", help="print one card as JSON (descriptions included)")
+    p.set_defaults(func=_cmd_tasks)
+
+    p = sub.add_parser("sequences", help="list task sequences")
+    p.set_defaults(func=_cmd_sequences)
+
+    p = sub.add_parser("collect", help="run expert policies and write one Minari dataset per task")
+    p.add_argument("--sequence", help="sequence name (see `llit-bench sequences`)")
+    p.add_argument("--task", nargs="+", help="task id(s), e.g. metaworld/hammer-v3")
+    p.add_argument("--dataset", help="accept an existing local Minari dataset as a task (its env must have a card)")
+    p.add_argument("--quality", default="expert", help="expert, medium, random or mixed (default expert)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per task (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="collection seed, 0-9999 (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--horizon", type=int, help="episode length (default: the task card's; 200 for Meta-World)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing datasets")
+    p.add_argument("--root", help="Minari datasets root (default $MINARI_DATASETS_PATH or ~/.minari/datasets)")
+    p.add_argument("--manifest-dir", default="datasets", help="where manifests go (default ./datasets)")
+    p.add_argument("--manifest", help="manifest file (default <manifest-dir>/<sequence>.json)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_collect)
+
+    p = sub.add_parser("datasets", help="list or verify datasets against their manifests")
+    p.add_argument("action", choices=["list", "verify"])
+    p.add_argument("manifests", nargs="*", help="manifest files (default: every manifest in --manifest-dir)")
+    p.add_argument("--manifest-dir", default="datasets")
+    p.add_argument("--root", help="Minari datasets root")
+    p.set_defaults(func=_cmd_datasets)
+
+    p = sub.add_parser("experts", help="measure expert success at several horizons")
+    p.add_argument("--sequence")
+    p.add_argument("--task", nargs="+")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--horizons", type=int, nargs="+", default=[200, 500])
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--output", default="datasets/expert_success.json")
+    p.set_defaults(func=_cmd_experts)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except LlitError as e:
+        print(f"llit-bench: error: {e}", file=sys.stderr)
+        return 130 if str(e).startswith("interrupted") else 2
+    except KeyboardInterrupt:
+        print("llit-bench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""Accept an existing Minari dataset as a task, when its environment has an llit-bench card."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..errors import LlitError
+from ..tasks import card_for_env_id, list_tasks
+from .writer import dataset_exists, datasets_root, minari_root
+
+
+def register_external(dataset_id: str, root: str | None = None, manifest: str | None = None) -> dict[str, Any]:
+    """Check a local Minari dataset against the card of its env and add it to a manifest."""
+    import minari
+
+    if not dataset_exists(dataset_id, root):
+        raise LlitError(
+            f"no local Minari dataset {dataset_id!r} under {datasets_root(root)}; download it first (`minari download {dataset_id}`)"
+        )
+    with minari_root(datasets_root(root)):
+        ds = minari.load_dataset(dataset_id)
+    spec = ds.spec.env_spec
+    if spec is None:
+        raise LlitError(f"{dataset_id} stores no environment spec, so no task card can be matched")
+    card = card_for_env_id(spec.id)
+    if card is None:
+        envs = sorted({c for c in list_tasks()})
+        raise LlitError(
+            f"{dataset_id} was made on {spec.id!r}, which has no llit-bench task card; tasks with cards: {', '.join(envs[:8])}, …"
+        )
+    obs_dim = ds.observation_space.shape[0] if ds.observation_space.shape else None
+    if obs_dim != len(card.obs_descriptions["space"]):
+        raise LlitError(
+            f"{dataset_id}: observation has {obs_dim} dims but the card of {card.id} describes {len(card.obs_descriptions['space'])}"
+        )
+    from ..manifest import dataset_entry, update_manifest
+
+    entry = dataset_entry(dataset_id, root)
+    entry["task"] = card.id
+    entry["external"] = True
+    if manifest:
+        update_manifest(manifest, "external", [entry])
+    return entry

@@ -1,0 +1,115 @@
+"""Run episodes of a task into NumPy buffers: the inner loop of collection.
+
+Seeds and goals are a function of (seed, episode index) only, so any split of episodes across
+workers gives the same data:
+- episode seed `seed * 100_000 + index` (classic/MuJoCo: `reset(seed=...)`); evaluation seeds start
+  at `EVAL_SEED_BASE` and never overlap;
+- Meta-World: `task_seed = seed * 1000 + index // 40` and `goal_index = index % 40`, so collection
+  uses goals 0-39 of each draw and evaluation keeps 40-49;
+- the action-noise generator is `default_rng([seed, index])`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..envs.metaworld_env import COLLECTION_GOALS
+from ..experts import make_expert
+from ..tasks import TaskCard, get_task
+from .qualities import choose_action, episode_quality
+
+EVAL_SEED_BASE = 1_000_000_000
+MAX_SEED = 9_999  # keeps collection seeds below EVAL_SEED_BASE
+
+
+@dataclass(frozen=True)
+class EpisodePlan:
+    """What fixes one episode."""
+
+    index: int
+    seed: int
+    quality: str
+    options: dict[str, int] | None  # Meta-World: {"task_seed", "goal_index"}
+
+
+def plan_episodes(card: TaskCard, quality: str, indices: range | list[int], seed: int) -> list[EpisodePlan]:
+    """Deterministic plan of the episodes `indices` of a collection run."""
+    plans = []
+    for i in indices:
+        q = episode_quality(quality, np.random.default_rng([seed, i, 1]))
+        options = None
+        if card.domain == "metaworld":
+            n = len(COLLECTION_GOALS)
+            options = {"task_seed": seed * 1000 + i // n, "goal_index": COLLECTION_GOALS[i % n]}
+        plans.append(EpisodePlan(index=i, seed=seed * 100_000 + i, quality=q, options=options))
+    return plans
+
+
+def make_env(card: TaskCard, horizon: int | None = None) -> gym.Env:
+    """The task's env with its time limit set to `horizon` (the card's by default)."""
+    return gym.make(card.env_id, max_episode_steps=horizon or card.horizon, disable_env_checker=True, **card.env_kwargs)
+
+
+def run_episode(env: gym.Env, card: TaskCard, expert, plan: EpisodePlan, seed: int) -> dict[str, Any]:
+    """One episode; observations have one more row than actions (the final observation)."""
+    horizon = env.spec.max_episode_steps
+    obs, info = env.reset(seed=plan.seed, options=plan.options)
+    expert.reset()
+    rng = np.random.default_rng([seed, plan.index])
+    observations = np.empty((horizon + 1, *env.observation_space.shape), dtype=env.observation_space.dtype)
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    actions = np.empty(
+        (horizon,) if discrete else (horizon, *env.action_space.shape), dtype=np.int64 if discrete else env.action_space.dtype
+    )
+    rewards = np.empty(horizon, dtype=np.float64)
+    terminations = np.zeros(horizon, dtype=bool)
+    truncations = np.zeros(horizon, dtype=bool)
+    track_success = card.success.kind == "info"
+    success = np.zeros(horizon + 1, dtype=bool)
+    observations[0] = obs
+    t = 0
+    while True:
+        action = choose_action(plan.quality, expert(obs) if plan.quality != "random" else 0, env.action_space, rng)
+        obs, reward, terminated, truncated, info = env.step(action)
+        actions[t], rewards[t], observations[t + 1] = action, reward, obs
+        terminations[t], truncations[t] = terminated, truncated
+        if track_success:
+            success[t + 1] = info[card.success.key]
+        t += 1
+        if terminated or truncated:
+            break
+    episode = {
+        "id": plan.index,
+        "seed": plan.seed,
+        "options": {**(plan.options or {}), "quality": plan.quality},
+        "observations": observations[: t + 1],
+        "actions": actions[:t],
+        "rewards": rewards[:t],
+        "terminations": terminations[:t],
+        "truncations": truncations[:t],
+    }
+    if track_success:
+        episode["infos"] = {card.success.key: success[: t + 1]}
+    return episode
+
+
+def episode_success(card: TaskCard, episode: dict[str, Any]) -> bool:
+    """The card's success rule applied to a collected episode."""
+    if card.success.kind == "info":
+        return bool(episode["infos"][card.success.key].any())
+    return float(episode["rewards"].sum()) >= card.success.threshold
+
+
+def run_episodes(task_id: str, quality: str, indices: list[int], seed: int, horizon: int | None = None) -> list[dict[str, Any]]:
+    """Collect the episodes `indices` of one task (a unit of work for a worker process)."""
+    card = get_task(task_id)
+    env = make_env(card, horizon)
+    expert = make_expert(card)
+    try:
+        return [run_episode(env, card, expert, plan, seed) for plan in plan_episodes(card, quality, indices, seed)]
+    finally:
+        env.close()

@@ -1,0 +1,290 @@
+"""Collection runs: plan per-task work in chunks, run them in worker processes, write each dataset.
+
+Resumable: every finished chunk of episodes is saved (atomically) under
+`<root>/.llit-staging/partial/`, keyed by everything that determines its data; a rerun of the same
+command loads those and collects only the rest. A dataset appears under its id only once complete.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+import signal
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from .. import __version__
+from ..errors import LlitError
+from ..provenance import command_line, git_revision, package_versions, stable_hash
+from ..tasks import TaskCard, domain_available, get_sequence, get_task
+from .qualities import QUALITIES, quality_record
+from .rollout import MAX_SEED, episode_success, run_episodes
+from .writer import STAGING, clean_staging, dataset_exists, dataset_path, datasets_root, write_dataset
+
+DATASET_VERSION = 0  # bump when anything that changes the data of an id changes
+
+
+def dataset_id(card: TaskCard, quality: str) -> str:
+    """`llit/<domain>/<task>/<quality>-v<N>`, e.g. `llit/metaworld/hammer-v3/expert-v0`."""
+    return f"llit/{card.domain}/{card.name}/{quality}-v{DATASET_VERSION}"
+
+
+@dataclass
+class CollectConfig:
+    """What `llit-bench collect` does."""
+
+    tasks: list[str]
+    """task ids to collect, in order (duplicates, as in cw20, are collected once)"""
+    quality: str = "expert"
+    """one of expert, medium, random, mixed (see `llit_bench.collect.qualities`)"""
+    episodes: int = 100
+    """episodes per task"""
+    seed: int = 0
+    """collection seed (0-9999); fixes goals, env seeds and action noise of every episode"""
+    workers: int = 1
+    """worker processes; 1 runs in this process"""
+    horizon: int | None = None
+    """episode length; the task card's (200 for Meta-World, as in Continual World) when None"""
+    overwrite: bool = False
+    """replace existing datasets instead of skipping them"""
+    root: str | None = None
+    """Minari datasets root; `$MINARI_DATASETS_PATH` or `~/.minari/datasets` when None"""
+    manifest: str | None = None
+    """manifest file to update with every dataset written or found, e.g. `datasets/cw10.json`"""
+    progress: bool = True
+    """show a progress bar"""
+    chunk_steps: int = 1000
+    """about this many env steps per unit of work (resume granularity)"""
+    log: Callable[[str], None] = field(default=lambda msg: print(msg, file=sys.stderr), repr=False)
+    """where one-line messages go"""
+
+    def validate(self) -> None:
+        if self.quality not in QUALITIES:
+            raise LlitError(f"unknown quality {self.quality!r}; valid: {', '.join(QUALITIES)}")
+        if self.episodes < 1:
+            raise LlitError(f"--episodes must be at least 1, got {self.episodes}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise LlitError(f"--seed must be in [0, {MAX_SEED}] (larger seeds are reserved for evaluation), got {self.seed}")
+        if self.workers < 1:
+            raise LlitError(f"--workers must be at least 1, got {self.workers}")
+        if self.horizon is not None and self.horizon < 1:
+            raise LlitError(f"--horizon must be at least 1, got {self.horizon}")
+
+
+@dataclass
+class TaskJob:
+    card: TaskCard
+    dataset_id: str
+    horizon: int
+    chunks: list[list[int]]
+    partial_dir: Path
+    done: dict[int, Path] = field(default_factory=dict)
+
+
+def _chunk_path(job: TaskJob, c: int) -> Path:
+    return job.partial_dir / f"chunk_{c:05d}.pkl"
+
+
+def _collect_chunk(task_id: str, quality: str, indices: list[int], seed: int, horizon: int, out: str) -> tuple[int, int]:
+    """Worker: collect some episodes of one task and save them to `out` atomically."""
+    episodes = run_episodes(task_id, quality, indices, seed, horizon)
+    tmp = f"{out}.tmp-{os.getpid()}"
+    with open(tmp, "wb") as f:
+        pickle.dump(episodes, f, protocol=pickle.HIGHEST_PROTOCOL)
+    os.replace(tmp, out)
+    return len(indices), sum(len(e["actions"]) for e in episodes)
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+
+
+def plan_jobs(cfg: CollectConfig) -> tuple[list[TaskJob], list[str]]:
+    """Jobs for the datasets to (re)collect, and the ids of existing ones that are kept."""
+    jobs, kept, seen = [], [], set()
+    for task_id in cfg.tasks:
+        card = get_task(task_id)
+        if card.id in seen:
+            continue
+        seen.add(card.id)
+        if not domain_available(card.domain):
+            cfg.log(f"skip {card.id}: the {card.domain} domain is not installed (see README)")
+            continue
+        did = dataset_id(card, cfg.quality)
+        if dataset_exists(did, cfg.root) and not cfg.overwrite:
+            kept.append(did)
+            continue
+        horizon = cfg.horizon or card.horizon
+        key = stable_hash(
+            {
+                "id": did,
+                "seed": cfg.seed,
+                "episodes": cfg.episodes,
+                "horizon": horizon,
+                "chunk_steps": cfg.chunk_steps,
+                "version": __version__,
+            }
+        )
+        per_chunk = max(1, cfg.chunk_steps // horizon)
+        chunks = [list(range(i, min(i + per_chunk, cfg.episodes))) for i in range(0, cfg.episodes, per_chunk)]
+        partial = datasets_root(cfg.root) / STAGING / "partial" / f"{did.replace('/', '__')}-{key}"
+        job = TaskJob(card, did, horizon, chunks, partial)
+        partial.mkdir(parents=True, exist_ok=True)
+        job.done = {c: _chunk_path(job, c) for c in range(len(chunks)) if _chunk_path(job, c).exists()}
+        jobs.append(job)
+    return jobs, kept
+
+
+def _existing_message(did: str, cfg: CollectConfig) -> str:
+    import json
+
+    meta = json.loads((dataset_path(did, cfg.root) / "data" / "metadata.json").read_text())
+    llit = meta.get("llit", {})
+    differs = llit.get("seed") != cfg.seed or meta.get("total_episodes") != cfg.episodes
+    note = " (differs from this request)" if differs else ""
+    return f"exists: {did} ({meta.get('total_episodes')} episodes, seed {llit.get('seed')}){note}; use --overwrite to replace"
+
+
+def finish_job(job: TaskJob, cfg: CollectConfig, elapsed: float) -> dict[str, Any]:
+    """Assemble a task's chunks, write its dataset with full provenance, drop the chunks."""
+    episodes: list[dict[str, Any]] = []
+    for c in range(len(job.chunks)):
+        with open(job.done[c], "rb") as f:
+            episodes.extend(pickle.load(f))
+    returns = np.array([e["rewards"].sum() for e in episodes])
+    successes = np.array([episode_success(job.card, e) for e in episodes])
+    steps = int(sum(len(e["actions"]) for e in episodes))
+    regenerate = f"llit-bench collect --task {job.card.id} --quality {cfg.quality} --episodes {cfg.episodes} --seed {cfg.seed} --horizon {job.horizon}"
+    meta = {
+        "format_version": 1,
+        "task_card": job.card.to_dict(),
+        "quality": quality_record(cfg.quality),
+        "policy": {"expert": job.card.expert, "kwargs": job.card.expert_kwargs},
+        "seed": cfg.seed,
+        "horizon": job.horizon,
+        "episode_seeds": [int(e["seed"]) for e in episodes],
+        "goals": [[e["options"]["task_seed"], e["options"]["goal_index"]] for e in episodes] if job.card.domain == "metaworld" else None,
+        "measured": {
+            "success_rate": float(successes.mean()),
+            "return_mean": float(returns.mean()),
+            "return_std": float(returns.std()),
+            "episodes": len(episodes),
+            "steps": steps,
+            "success_rule": job.card.success.describe(),
+        },
+        "package_versions": package_versions(),
+        "llit_bench_version": __version__,
+        "git_revision": git_revision(),
+        "command": command_line(),
+        "regenerate": regenerate,
+        "collection_seconds": round(elapsed, 2),
+    }
+    description = f"{job.card.summary} {cfg.quality} data, {len(episodes)} episodes at horizon {job.horizon}; made by `{regenerate}`."
+    write_dataset(job.dataset_id, job.card, job.horizon, episodes, meta, description, root=cfg.root, overwrite=cfg.overwrite)
+    shutil.rmtree(job.partial_dir, ignore_errors=True)
+    return {
+        "id": job.dataset_id,
+        "episodes": len(episodes),
+        "steps": steps,
+        "success_rate": float(successes.mean()),
+        "return_mean": float(returns.mean()),
+    }
+
+
+def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
+    """Collect every task of `cfg`; returns a summary per dataset written. Ctrl-C keeps finished chunks."""
+    cfg.validate()
+    clean_staging(cfg.root)
+    jobs, kept = plan_jobs(cfg)
+    for did in kept:
+        cfg.log(_existing_message(did, cfg))
+    written: list[dict[str, Any]] = []
+    todo = [(j, c) for j in jobs for c in range(len(j.chunks)) if c not in j.done]
+    resumed = sum(len(j.done) for j in jobs)
+    if resumed:
+        cfg.log(f"resuming: {resumed} finished chunk(s) found")
+    total_eps = sum(len(j.chunks[c]) for j, c in todo)
+    bar = tqdm(total=total_eps, unit="ep", desc=f"collect {cfg.quality}", disable=not cfg.progress or not todo, file=sys.stderr)
+    t0 = time.perf_counter()
+    steps = 0
+    starts = {id(j): t0 for j in jobs}
+
+    def chunk_done(job: TaskJob, c: int, n_eps: int, n_steps: int) -> None:
+        nonlocal steps
+        job.done[c] = _chunk_path(job, c)
+        steps += n_steps
+        bar.update(n_eps)
+        bar.set_postfix(sps=f"{steps / max(time.perf_counter() - t0, 1e-9):.0f}", task=job.card.name)
+        if len(job.done) == len(job.chunks):
+            summary = finish_job(job, cfg, time.perf_counter() - starts[id(job)])
+            written.append(summary)
+            bar.write(
+                f"wrote {summary['id']}: {summary['episodes']} episodes, success {summary['success_rate']:.2f}, mean return {summary['return_mean']:.1f}",
+                file=sys.stderr,
+            )
+
+    try:
+        for job in jobs:  # jobs whose chunks were all found on disk
+            if len(job.done) == len(job.chunks):
+                written.append(finish_job(job, cfg, 0.0))
+        if cfg.workers == 1:
+            for job, c in todo:
+                chunk_done(
+                    job, c, *_collect_chunk(job.card.id, cfg.quality, job.chunks[c], cfg.seed, job.horizon, str(_chunk_path(job, c)))
+                )
+        else:
+            pool = ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn"), initializer=_ignore_sigint)
+            try:
+                futures = {
+                    pool.submit(_collect_chunk, j.card.id, cfg.quality, j.chunks[c], cfg.seed, j.horizon, str(_chunk_path(j, c))): (j, c)
+                    for j, c in todo
+                }
+                pending = set(futures)
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        chunk_done(*futures[fut], *fut.result())
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+    except KeyboardInterrupt:
+        bar.close()
+        saved = sum(len(j.done) for j in jobs)
+        raise LlitError(
+            f"interrupted: {len(written)} dataset(s) written, {saved} chunk(s) kept; rerun the same command to finish the rest"
+        ) from None
+    bar.close()
+    if cfg.manifest:
+        from ..manifest import dataset_entry, update_manifest
+
+        ids = [
+            dataset_id(get_task(t), cfg.quality)
+            for t in dict.fromkeys(cfg.tasks)
+            if dataset_exists(dataset_id(get_task(t), cfg.quality), cfg.root)
+        ]
+        update_manifest(cfg.manifest, Path(cfg.manifest).stem, [dataset_entry(i, cfg.root) for i in ids])
+    return written
+
+
+def tasks_for(sequence: str | None, tasks: list[str] | None) -> list[str]:
+    """Task ids from `--sequence` or `--task` (exactly one of them)."""
+    if bool(sequence) == bool(tasks):
+        raise LlitError("give either --sequence NAME or --task ID [ID ...] (see `llit-bench sequences`, `llit-bench tasks`)")
+    if sequence:
+        return list(get_sequence(sequence))
+    return [get_task(t).id for t in tasks]
+
+
+def config_record(cfg: CollectConfig) -> dict[str, Any]:
+    d = asdict(cfg)
+    d.pop("log")
+    return d

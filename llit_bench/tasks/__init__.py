@@ -1,0 +1,21 @@
+"""Tasks: cards, the registry and sequences."""
+
+from .card import DESCRIPTION_LEVELS, SuccessRule, TaskCard
+from .registry import TASKS, card_for_env_id, domain_available, get_task, list_tasks, register_envs
+from .sequences import SEQUENCE_DOCS, SEQUENCES, get_sequence, mixed_sequence
+
+__all__ = [
+    "DESCRIPTION_LEVELS",
+    "SEQUENCES",
+    "SEQUENCE_DOCS",
+    "TASKS",
+    "SuccessRule",
+    "TaskCard",
+    "card_for_env_id",
+    "domain_available",
+    "get_sequence",
+    "get_task",
+    "list_tasks",
+    "mixed_sequence",
+    "register_envs",
+]

@@ -1,0 +1,73 @@
+"""Task sequences: Continual World's cw10/cw20, a short test sequence, and mixed cross-domain ones.
+
+`mixed-<n>-s<seed>` draws n tasks with a fixed seed: the n slots are shared as evenly as possible
+between the domains (metaworld, classic, box2d, mujoco; a domain never gets more slots than it has
+tasks, extra slots go to the next domains in that order), tasks are drawn without replacement
+within each domain, and the order is shuffled. Meta-World tasks are drawn from CW10.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from ..errors import LlitError
+from .metaworld_cards import CW10, METAWORLD_TASK_NAMES
+from .registry import domain_available, list_tasks
+
+_CW10_IDS = tuple(f"metaworld/{n}-v3" for n in CW10)
+
+SEQUENCES: dict[str, tuple[str, ...]] = {
+    "cw10": _CW10_IDS,
+    "cw20": _CW10_IDS + _CW10_IDS,
+    "smoke": ("metaworld/faucet-close-v3", "metaworld/window-close-v3"),
+    "mt40": tuple(f"metaworld/{n}-v3" for n in METAWORLD_TASK_NAMES if n not in CW10),
+    "mt50": tuple(f"metaworld/{n}-v3" for n in METAWORLD_TASK_NAMES),
+    "classic": tuple(list_tasks("classic") + list_tasks("box2d")),
+    "mujoco": tuple(list_tasks("mujoco")),
+}
+
+SEQUENCE_DOCS = {
+    "cw10": "Continual World's ten tasks, in its order (Meta-World v3, not comparable to CW's v1 numbers)",
+    "cw20": "cw10 twice",
+    "smoke": "two fast, easy Meta-World tasks, for tests",
+    "mt40": "the 40 MT50 tasks outside cw10 (pre-training set for the modulation pool)",
+    "mt50": "all 50 Meta-World v3 tasks",
+    "classic": "classic control and Box2D tasks",
+    "mujoco": "MuJoCo tasks with analytic experts",
+    "mixed-<n>-s<seed>": "n tasks drawn evenly across domains with a fixed seed, e.g. mixed-6-s0",
+}
+
+_MIXED = re.compile(r"^mixed-(\d+)-s(\d+)$")
+MIXED_DOMAINS = ("metaworld", "classic", "box2d", "mujoco")
+
+
+def mixed_sequence(n: int, seed: int) -> tuple[str, ...]:
+    """Cross-domain sequence of n tasks; deterministic for (n, seed)."""
+    pools = {
+        "metaworld": list(_CW10_IDS),
+        "classic": list_tasks("classic"),
+        "box2d": list_tasks("box2d") if domain_available("box2d") else [],
+        "mujoco": list_tasks("mujoco"),
+    }
+    total = sum(len(p) for p in pools.values())
+    if not 1 <= n <= total:
+        raise LlitError(f"mixed-{n}-s{seed}: n must be between 1 and {total} (the tasks available across domains)")
+    counts = dict.fromkeys(MIXED_DOMAINS, 0)
+    while sum(counts.values()) < n:  # round-robin over domains that still have tasks left
+        for d in MIXED_DOMAINS:
+            if sum(counts.values()) < n and counts[d] < len(pools[d]):
+                counts[d] += 1
+    rng = np.random.default_rng(seed)
+    chosen = [t for d in MIXED_DOMAINS for t in rng.choice(pools[d], size=counts[d], replace=False).tolist()]
+    return tuple(chosen[i] for i in rng.permutation(len(chosen)))
+
+
+def get_sequence(name: str) -> tuple[str, ...]:
+    """Task ids of a sequence, in order."""
+    if name in SEQUENCES:
+        return SEQUENCES[name]
+    if m := _MIXED.match(name):
+        return mixed_sequence(int(m.group(1)), int(m.group(2)))
+    raise LlitError(f"unknown sequence {name!r}; valid: {', '.join(SEQUENCES)}, mixed-<n>-s<seed> (e.g. mixed-6-s0)")
