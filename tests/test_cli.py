@@ -1,0 +1,33 @@
+import json
+
+import pytest
+
+from .conftest import run_cli
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["collect", "--task", "metaworld/hamer-v3"], "unknown task 'metaworld/hamer-v3'"),
+        (["collect", "--sequence", "cw11"], "unknown sequence 'cw11'; valid: cw10, cw20, smoke"),
+        (["collect", "--task", "classic/CartPole-v1", "--quality", "great"], "unknown quality 'great'; valid: expert, medium, random, mixed"),
+        (["collect", "--task", "classic/CartPole-v1", "--seed", "123456"], "--seed must be in [0, 9999]"),
+        (["collect"], "give either --sequence NAME or --task ID"),
+        (["collect", "--dataset", "nobody/nothing-v0"], "no local Minari dataset 'nobody/nothing-v0'"),
+        (["datasets", "verify", "--manifest-dir", "/nonexistent"], "no manifests in /nonexistent"),
+    ],
+)
+def test_bad_input_gives_one_line_error(args, message, minari_root):
+    res = run_cli(args, minari_root)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in res.stderr
+
+
+def test_tasks_and_sequences_listings(minari_root):
+    res = run_cli(["tasks"], minari_root)
+    assert res.returncode == 0 and len(res.stdout.splitlines()) == 58
+    card = json.loads(run_cli(["tasks", "--show", "hammer-v3"], minari_root).stdout)
+    assert card["id"] == "metaworld/hammer-v3" and len(card["obs_descriptions"]["space"]) == 39
+    seq = run_cli(["sequences"], minari_root).stdout
+    assert "cw10: 10 tasks" in seq and "cw20: 20 tasks" in seq and "mixed-<n>-s<seed>" in seq

@@ -1,0 +1,126 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import minari
+import numpy as np
+import pytest
+
+from llit_bench.collect import CollectConfig, collect, dataset_id
+from llit_bench.manifest import read_manifest, verify_manifest
+from llit_bench.provenance import sha256_file
+from llit_bench.tasks import get_task
+
+from .conftest import REPO, run_cli
+
+
+def _hdf5(root, did):
+    return root / did / "data" / "main_data.hdf5"
+
+
+def test_plain_minari_reads_the_smoke_datasets(smoke_datasets, monkeypatch):
+    root, manifest = smoke_datasets
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    entries = read_manifest(manifest)["datasets"]
+    assert [e["task"] for e in entries] == ["metaworld/faucet-close-v3", "metaworld/window-close-v3"]
+    for e in entries:
+        ds = minari.load_dataset(e["id"])
+        assert ds.total_episodes == 3 and ds.total_steps == 600 == e["steps"]
+        ep = ds[0]
+        assert ep.observations.shape == (201, 39) and ep.actions.shape == (200, 4)
+        assert ep.actions.dtype == np.float32 and np.all(np.abs(ep.actions) <= 1)
+        assert ep.infos["success"].shape == (201,) and ep.infos["success"].any()
+        llit = ds.storage.metadata["llit"]
+        assert len(llit["task_card"]["obs_descriptions"]["task"]) == 39
+        assert llit["measured"]["success_rate"] == 1.0 and llit["seed"] == 0 and llit["horizon"] == 200
+        assert llit["goals"] == [[0, 0], [0, 1], [0, 2]]
+        assert llit["package_versions"]["metaworld"] == "3.1.1" and "collect" in llit["command"]
+        env = ds.recover_environment()
+        obs, _ = env.reset(options={"goal_index": 45})
+        assert obs.shape == (39,) and env.spec.max_episode_steps == 200
+        # the stored episode is reproduced by replaying its actions in the recovered env
+        obs, _ = env.reset(options={"task_seed": 0, "goal_index": 0})
+        np.testing.assert_allclose(obs, ep.observations[0])
+        for t in range(5):
+            obs, *_ = env.step(ep.actions[t])
+        np.testing.assert_allclose(obs, ep.observations[5], rtol=1e-6, atol=1e-8)
+    assert verify_manifest(manifest, root) == []
+
+
+def test_same_seed_same_bytes_any_worker_count(minari_root, tmp_path):
+    cfg = dict(tasks=["classic/Acrobot-v1"], episodes=4, seed=5, progress=False, chunk_steps=500)
+    collect(CollectConfig(**cfg, workers=1))
+    did = dataset_id(get_task("classic/Acrobot-v1"), "expert")
+    first = sha256_file(_hdf5(minari_root, did))
+    collect(CollectConfig(**cfg, workers=2, overwrite=True))
+    assert sha256_file(_hdf5(minari_root, did)) == first
+    collect(CollectConfig(**{**cfg, "seed": 6}, overwrite=True))
+    assert sha256_file(_hdf5(minari_root, did)) != first
+
+
+@pytest.mark.parametrize("quality", ["medium", "random", "mixed"])
+def test_qualities_are_recorded_and_below_expert(quality, minari_root):
+    collect(CollectConfig(tasks=["classic/CartPole-v1"], quality=quality, episodes=6, progress=False))
+    ds = minari.load_dataset(f"llit/classic/CartPole-v1/{quality}-v0")
+    llit = ds.storage.metadata["llit"]
+    assert llit["quality"]["quality"] == quality
+    returns = [ep.rewards.sum() for ep in ds.iterate_episodes()]
+    assert np.mean(returns) < 500 and llit["measured"]["return_mean"] == pytest.approx(np.mean(returns))
+    if quality == "mixed":
+        assert llit["quality"]["mixed_blend"] == {"expert": 0.5, "medium": 0.3, "random": 0.2}
+
+
+def test_discrete_actions_are_integers(minari_root):
+    collect(CollectConfig(tasks=["classic/Acrobot-v1"], episodes=2, progress=False))
+    ds = minari.load_dataset("llit/classic/Acrobot-v1/expert-v0")
+    assert ds[0].actions.dtype.kind == "i" and set(np.unique(ds[0].actions)) <= {0, 1, 2}
+
+
+def test_existing_dataset_is_skipped_unless_overwrite(minari_root, tmp_path):
+    args = ["collect", "--task", "classic/CartPole-v1", "--episodes", "2", "--no-progress", "--manifest-dir", str(tmp_path)]
+    assert run_cli(args, minari_root).returncode == 0
+    path = _hdf5(minari_root, "llit/classic/CartPole-v1/expert-v0")
+    mtime = path.stat().st_mtime_ns
+    again = run_cli(args + ["--episodes", "3"], minari_root)
+    assert again.returncode == 0 and "exists: llit/classic/CartPole-v1/expert-v0 (2 episodes, seed 0) (differs from this request)" in again.stderr
+    assert path.stat().st_mtime_ns == mtime
+    over = run_cli(args[:3] + ["--episodes", "3", "--overwrite", "--no-progress", "--manifest-dir", str(tmp_path)], minari_root)
+    assert over.returncode == 0
+    assert json.loads((tmp_path / "tasks.json").read_text())["datasets"][0]["episodes"] == 3
+
+
+def _interrupted_then_resumed(minari_root, tmp_path, sig):
+    """Start a real collection, stop it with `sig` once a chunk is saved, check nothing half-written, resume."""
+    args = ["-m", "llit_bench.cli", "collect", "--task", "metaworld/window-close-v3", "--episodes", "16", "--no-progress", "--manifest-dir", str(tmp_path)]
+    env = {**os.environ, "MINARI_DATASETS_PATH": str(minari_root)}
+    proc = subprocess.Popen([sys.executable, *args], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    partial = minari_root / ".llit-staging" / "partial"
+    deadline = time.time() + 120
+    while time.time() < deadline and not any(partial.glob("*/chunk_*.pkl")):
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    did = "llit/metaworld/window-close-v3/expert-v0"
+    assert not (minari_root / did).exists(), "an interrupted collection must not leave a dataset"
+    assert len(list(partial.glob("*/chunk_*.pkl"))) >= 1
+    resumed = run_cli(args[2:], minari_root)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "resuming" in resumed.stderr
+    assert minari.load_dataset(did).total_episodes == 16
+    return proc.returncode, err, sha256_file(_hdf5(minari_root, did))
+
+
+def test_ctrl_c_keeps_finished_chunks_and_rerun_matches_uninterrupted(minari_root, tmp_path):
+    rc, err, resumed_hash = _interrupted_then_resumed(minari_root, tmp_path, signal.SIGINT)
+    assert rc == 130 and "interrupted" in err and "rerun the same command" in err and "Traceback" not in err
+    other = tmp_path / "other"
+    collect(CollectConfig(tasks=["metaworld/window-close-v3"], episodes=16, progress=False, root=str(other)))
+    assert sha256_file(_hdf5(other, "llit/metaworld/window-close-v3/expert-v0")) == resumed_hash
+
+
+def test_kill_leaves_no_half_written_dataset(minari_root, tmp_path):
+    rc, _, _ = _interrupted_then_resumed(minari_root, tmp_path, signal.SIGKILL)
+    assert rc == -signal.SIGKILL
