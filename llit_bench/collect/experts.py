@@ -42,14 +42,14 @@ def measure_task(task_id: str, episodes: int, horizons: list[int], seed: int = 0
     }
 
 
-def measure_experts(tasks: list[str], episodes: int, horizons: list[int], output: str | None, workers: int = 1) -> list[dict[str, Any]]:
+def measure_experts(tasks: list[str], episodes: int, horizons: list[int], output: str | None, workers: int = 1, seed: int = 1) -> list[dict[str, Any]]:
     """Measure every task (in parallel when workers > 1), print a table, update `output`."""
     tasks = list(dict.fromkeys(get_task(t).id for t in tasks))
     if workers > 1:
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            rows = list(pool.map(measure_task, tasks, [episodes] * len(tasks), [horizons] * len(tasks)))
+            rows = list(pool.map(measure_task, tasks, [episodes] * len(tasks), [horizons] * len(tasks), [seed] * len(tasks)))
     else:
-        rows = [measure_task(t, episodes, horizons) for t in tasks]
+        rows = [measure_task(t, episodes, horizons, seed) for t in tasks]
     for r in rows:
         cells = "  ".join(f"success@{h} {s:.2f}  return@{h} {r['return_mean'][h]:.1f}" for h, s in r["success"].items())
         print(f"{r['task']:40s} {cells}", file=sys.stdout)

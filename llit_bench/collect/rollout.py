@@ -104,12 +104,25 @@ def episode_success(card: TaskCard, episode: dict[str, Any]) -> bool:
     return float(episode["rewards"].sum()) >= card.success.threshold
 
 
+_ENV_CACHE: dict[tuple[str, int], tuple[gym.Env, Any]] = {}
+
+
+def cached_env_and_expert(card: TaskCard, horizon: int | None) -> tuple[gym.Env, Any]:
+    """One env and expert per (task, horizon) per process: building a Meta-World env costs ~1 s."""
+    key = (card.id, horizon or card.horizon)
+    if key not in _ENV_CACHE:
+        _ENV_CACHE[key] = (make_env(card, horizon), make_expert(card))
+    return _ENV_CACHE[key]
+
+
 def run_episodes(task_id: str, quality: str, indices: list[int], seed: int, horizon: int | None = None) -> list[dict[str, Any]]:
     """Collect the episodes `indices` of one task (a unit of work for a worker process)."""
     card = get_task(task_id)
-    env = make_env(card, horizon)
-    expert = make_expert(card)
-    try:
-        return [run_episode(env, card, expert, plan, seed) for plan in plan_episodes(card, quality, indices, seed)]
-    finally:
-        env.close()
+    env, expert = cached_env_and_expert(card, horizon)
+    return [run_episode(env, card, expert, plan, seed) for plan in plan_episodes(card, quality, indices, seed)]
+
+
+def spaces_of(card: TaskCard, horizon: int | None = None) -> tuple[gym.Space, gym.Space]:
+    """(observation space, action space) of a task, from the process's cached env."""
+    env, _ = cached_env_and_expert(card, horizon)
+    return env.observation_space, env.action_space

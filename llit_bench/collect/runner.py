@@ -28,7 +28,7 @@ from ..errors import LlitError
 from ..provenance import command_line, git_revision, package_versions, stable_hash
 from ..tasks import TaskCard, domain_available, get_sequence, get_task
 from .qualities import QUALITIES, quality_record
-from .rollout import MAX_SEED, episode_success, run_episodes
+from .rollout import MAX_SEED, episode_success, run_episodes, spaces_of
 from .writer import STAGING, clean_staging, dataset_exists, dataset_path, datasets_root, write_dataset
 
 DATASET_VERSION = 0  # bump when anything that changes the data of an id changes
@@ -95,14 +95,45 @@ def _chunk_path(job: TaskJob, c: int) -> Path:
     return job.partial_dir / f"chunk_{c:05d}.pkl"
 
 
-def _collect_chunk(task_id: str, quality: str, indices: list[int], seed: int, horizon: int, out: str) -> tuple[int, int]:
+_spaces: dict[str, tuple] = {}  # spaces reported by workers, so the parent need not build envs
+
+
+def _collect_chunk(task_id: str, quality: str, indices: list[int], seed: int, horizon: int, out: str) -> tuple[int, int, tuple]:
     """Worker: collect some episodes of one task and save them to `out` atomically."""
     episodes = run_episodes(task_id, quality, indices, seed, horizon)
+    spaces = spaces_of(get_task(task_id), horizon)
     tmp = f"{out}.tmp-{os.getpid()}"
     with open(tmp, "wb") as f:
         pickle.dump(episodes, f, protocol=pickle.HIGHEST_PROTOCOL)
     os.replace(tmp, out)
-    return len(indices), sum(len(e["actions"]) for e in episodes)
+    return len(indices), sum(len(e["actions"]) for e in episodes), spaces
+
+
+def _args(item: tuple[TaskJob, int], cfg: CollectConfig) -> tuple:
+    job, c = item
+    return job.card.id, cfg.quality, job.chunks[c], cfg.seed, job.horizon, str(_chunk_path(job, c))
+
+
+class _TaskQueues:
+    """Chunks still to run, grouped by task: the next chunk of a given task, else of an untouched task,
+    else of the task with the most chunks left."""
+
+    def __init__(self, todo: list[tuple[TaskJob, int]]):
+        self.left: dict[int, list[tuple[TaskJob, int]]] = {}
+        for job, c in todo:
+            self.left.setdefault(id(job), []).append((job, c))
+        self.started: set[int] = set()
+
+    def next(self, job: TaskJob | None) -> tuple[TaskJob, int] | None:
+        if job is not None and self.left.get(id(job)):
+            return self.left[id(job)].pop(0)
+        fresh = [k for k, v in self.left.items() if v and k not in self.started]
+        busiest = max((k for k, v in self.left.items() if v), key=lambda k: len(self.left[k]), default=None)
+        key = fresh[0] if fresh else busiest
+        if key is None:
+            return None
+        self.started.add(key)
+        return self.left[key].pop(0)
 
 
 def _ignore_sigint() -> None:
@@ -190,7 +221,8 @@ def finish_job(job: TaskJob, cfg: CollectConfig, elapsed: float) -> dict[str, An
         "collection_seconds": round(elapsed, 2),
     }
     description = f"{job.card.summary} {cfg.quality} data, {len(episodes)} episodes at horizon {job.horizon}; made by `{regenerate}`."
-    write_dataset(job.dataset_id, job.card, job.horizon, episodes, meta, description, root=cfg.root, overwrite=cfg.overwrite)
+    spaces = _spaces[job.card.id] if job.card.id in _spaces else spaces_of(job.card, job.horizon)
+    write_dataset(job.dataset_id, job.card, job.horizon, episodes, meta, description, root=cfg.root, overwrite=cfg.overwrite, spaces=spaces)
     shutil.rmtree(job.partial_dir, ignore_errors=True)
     return {
         "id": job.dataset_id,
@@ -219,8 +251,9 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
     steps = 0
     starts = {id(j): t0 for j in jobs}
 
-    def chunk_done(job: TaskJob, c: int, n_eps: int, n_steps: int) -> None:
+    def chunk_done(job: TaskJob, c: int, n_eps: int, n_steps: int, spaces: tuple) -> None:
         nonlocal steps
+        _spaces[job.card.id] = spaces
         job.done[c] = _chunk_path(job, c)
         steps += n_steps
         bar.update(n_eps)
@@ -228,10 +261,8 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
         if len(job.done) == len(job.chunks):
             summary = finish_job(job, cfg, time.perf_counter() - starts[id(job)])
             written.append(summary)
-            bar.write(
-                f"wrote {summary['id']}: {summary['episodes']} episodes, success {summary['success_rate']:.2f}, mean return {summary['return_mean']:.1f}",
-                file=sys.stderr,
-            )
+            msg = f"wrote {summary['id']}: {summary['episodes']} episodes, success {summary['success_rate']:.2f}, mean return {summary['return_mean']:.1f}"
+            bar.write(msg, file=sys.stderr) if cfg.progress else cfg.log(msg)
 
     try:
         for job in jobs:  # jobs whose chunks were all found on disk
@@ -245,15 +276,21 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
         else:
             pool = ProcessPoolExecutor(max_workers=cfg.workers, mp_context=get_context("spawn"), initializer=_ignore_sigint)
             try:
-                futures = {
-                    pool.submit(_collect_chunk, j.card.id, cfg.quality, j.chunks[c], cfg.seed, j.horizon, str(_chunk_path(j, c))): (j, c)
-                    for j, c in todo
-                }
-                pending = set(futures)
-                while pending:
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                # Keep exactly `workers` chunks in flight, so the process that just finished is the one
+                # that takes the next chunk: give it the next chunk of the same task, so each task's env
+                # (about a second to build for Meta-World) is built by as few processes as possible.
+                queues = _TaskQueues(todo)
+                futures: dict = {}
+                for slot in range(cfg.workers):
+                    if (item := queues.next(None)) is not None:
+                        futures[pool.submit(_collect_chunk, *_args(item, cfg))] = (item, slot)
+                while futures:
+                    finished, _ = wait(futures, return_when=FIRST_COMPLETED)
                     for fut in finished:
-                        chunk_done(*futures[fut], *fut.result())
+                        (job, c), _slot = futures.pop(fut)
+                        chunk_done(job, c, *fut.result())
+                        if (item := queues.next(job)) is not None:
+                            futures[pool.submit(_collect_chunk, *_args(item, cfg))] = (item, _slot)
             finally:
                 pool.shutdown(wait=True, cancel_futures=True)
     except KeyboardInterrupt:

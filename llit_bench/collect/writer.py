@@ -60,6 +60,17 @@ def env_spec(card: TaskCard, horizon: int) -> gym.envs.registration.EnvSpec:
     return dataclasses.replace(spec, max_episode_steps=horizon, kwargs={**spec.kwargs, **card.env_kwargs}, disable_env_checker=True)
 
 
+class _SpecRecord(gym.Env):
+    """The spec and spaces of an env, without building it.
+
+    `create_dataset_from_buffers(env=<EnvSpec>)` calls `gym.make` only to read the spaces; for
+    Meta-World that costs about a second per dataset (MT1 draws 50 goals), on the writer's core.
+    """
+
+    def __init__(self, spec, observation_space, action_space):
+        self.spec, self.observation_space, self.action_space = spec, observation_space, action_space
+
+
 def write_dataset(
     dataset_id: str,
     card: TaskCard,
@@ -69,8 +80,12 @@ def write_dataset(
     description: str,
     root: str | os.PathLike | None = None,
     overwrite: bool = False,
+    spaces: tuple[gym.Space, gym.Space] | None = None,
 ) -> Path:
-    """Write `episodes` (dicts of arrays, see `rollout.run_episode`) as Minari dataset `dataset_id`."""
+    """Write `episodes` (dicts of arrays, see `rollout.run_episode`) as Minari dataset `dataset_id`.
+
+    `spaces` (observation, action) avoids building the env just to read them.
+    """
     import minari
     from minari.namespace import create_namespace, list_local_namespaces
 
@@ -88,7 +103,7 @@ def write_dataset(
             ds = minari.create_dataset_from_buffers(
                 dataset_id=dataset_id,
                 buffer=buffers,
-                env=spec,
+                env=_SpecRecord(spec, *spaces) if spaces else spec,
                 eval_env=spec,
                 algorithm_name=card.expert
                 if llit_metadata["quality"]["quality"] == "expert"

@@ -82,6 +82,10 @@ CW10 = (
     "peg-unplug-side",
 )
 
+# Tasks where llit-bench replaces Meta-World's scripted policy with a corrected one
+# (`llit_bench/experts/metaworld.py` says what changed and what it measured).
+_PATCHED_EXPERTS = {"push-back": "PushBackPolicy", "stick-pull": "StickPullPolicy"}
+
 # Tasks whose scripted policy is known to fail often (Metaworld #567, #571, PR #569).
 _WEAK_EXPERTS = {"hand-insert", "peg-insert-side", "stick-push"}
 
@@ -136,7 +140,7 @@ def metaworld_card(name: str) -> TaskCard:
         horizon=METAWORLD_HORIZON,
         success=SuccessRule(kind="info", key="success"),
         reward_scale=METAWORLD_REWARD_SCALE,
-        expert="llit_bench.experts.metaworld:ScriptedPolicy",
+        expert=f"llit_bench.experts.metaworld:{_PATCHED_EXPERTS.get(name, 'ScriptedPolicy')}",
         expert_kwargs={"task_name": f"{name}-v3"},
         obs_descriptions={lvl: observation_descriptions(obj1, obj2, goal, lvl) for lvl in ("space", "task")},
         action_descriptions={lvl: action_descriptions(obj1, lvl) for lvl in ("space", "task")},
