@@ -17,8 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from llit_bench.collect import CollectConfig, collect
-from llit_bench.collect import rollout
+from llit_bench.collect import CollectConfig, collect, rollout
 from llit_bench.collect.rollout import make_env, plan_episodes
 from llit_bench.envs.metaworld_env import goal_tasks
 from llit_bench.experts import make_expert
@@ -47,7 +46,15 @@ def bare_loop(task_ids: list[str], episodes: int) -> tuple[int, float]:
 
 def collect_run(task_ids: list[str], episodes: int, workers: int) -> tuple[int, float]:
     with tempfile.TemporaryDirectory() as root:
-        cfg = CollectConfig(tasks=task_ids, episodes=episodes, workers=workers, root=root, progress=False, manifest=str(Path(root) / "m.json"), log=lambda m: None)
+        cfg = CollectConfig(
+            tasks=task_ids,
+            episodes=episodes,
+            workers=workers,
+            root=root,
+            progress=False,
+            manifest=str(Path(root) / "m.json"),
+            log=lambda m: None,
+        )
         t0 = time.perf_counter()
         written = collect(cfg)
         return sum(w["steps"] for w in written), time.perf_counter() - t0
@@ -60,6 +67,7 @@ def main() -> None:
     p.add_argument("--output", default=str(Path(__file__).parent / "results" / "collect.json"))
     args = p.parse_args()
     rows = {}
+
     def cold(fn):  # every contender starts with empty per-process caches (env, Meta-World goals)
         def run():
             goal_tasks.cache_clear()
@@ -68,14 +76,24 @@ def main() -> None:
 
         return run
 
-    for name, fn in [("bare_loop", lambda: bare_loop(args.tasks, args.episodes)), ("collect_1_worker", lambda: collect_run(args.tasks, args.episodes, 1)), ("collect_2_workers", lambda: collect_run(args.tasks, args.episodes, 2))]:
+    for name, fn in [
+        ("bare_loop", lambda: bare_loop(args.tasks, args.episodes)),
+        ("collect_1_worker", lambda: collect_run(args.tasks, args.episodes, 1)),
+        ("collect_2_workers", lambda: collect_run(args.tasks, args.episodes, 2)),
+    ]:
         steps, seconds = cold(fn)()
         rows[name] = {"steps": steps, "seconds": round(seconds, 2), "steps_per_s": round(steps / seconds, 1)}
         print(f"{name:18s} {steps:7d} steps {seconds:7.1f} s {steps / seconds:8.0f} steps/s", file=sys.stderr)
     ref = rows["bare_loop"]["steps_per_s"]
     for r in rows.values():
         r["ratio_to_bare"] = round(r["steps_per_s"] / ref, 3)
-    out = {"tasks": args.tasks, "episodes_per_task": args.episodes, "results": rows, "hardware": hardware(), "package_versions": package_versions()}
+    out = {
+        "tasks": args.tasks,
+        "episodes_per_task": args.episodes,
+        "results": rows,
+        "hardware": hardware(),
+        "package_versions": package_versions(),
+    }
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps({k: v["ratio_to_bare"] for k, v in rows.items()}))

@@ -138,7 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--horizons", type=int, nargs="+", default=[200, 500])
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--seed", type=int, default=1, help="collection-style seed of the goals (default 1: not the goals the experts were tuned on)")
+    p.add_argument(
+        "--seed", type=int, default=1, help="collection-style seed of the goals (default 1: not the goals the experts were tuned on)"
+    )
     p.add_argument("--output", default="datasets/expert_success.json")
     p.set_defaults(func=_cmd_experts)
     return parser

@@ -33,4 +33,6 @@ def smoke_datasets(tmp_path_factory):
 def run_cli(args: list[str], root: Path, timeout: float = 300) -> subprocess.CompletedProcess:
     """Run the real `llit-bench` entry point in a subprocess with its own Minari root."""
     env = {**os.environ, "MINARI_DATASETS_PATH": str(root)}
-    return subprocess.run([sys.executable, "-m", "llit_bench.cli", *args], capture_output=True, text=True, env=env, timeout=timeout, cwd=REPO)
+    return subprocess.run(
+        [sys.executable, "-m", "llit_bench.cli", *args], capture_output=True, text=True, env=env, timeout=timeout, cwd=REPO
+    )

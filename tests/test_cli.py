@@ -10,7 +10,10 @@ from .conftest import run_cli
     [
         (["collect", "--task", "metaworld/hamer-v3"], "unknown task 'metaworld/hamer-v3'"),
         (["collect", "--sequence", "cw11"], "unknown sequence 'cw11'; valid: cw10, cw20, smoke"),
-        (["collect", "--task", "classic/CartPole-v1", "--quality", "great"], "unknown quality 'great'; valid: expert, medium, random, mixed"),
+        (
+            ["collect", "--task", "classic/CartPole-v1", "--quality", "great"],
+            "unknown quality 'great'; valid: expert, medium, random, mixed",
+        ),
         (["collect", "--task", "classic/CartPole-v1", "--seed", "123456"], "--seed must be in [0, 9999]"),
         (["collect"], "give either --sequence NAME or --task ID"),
         (["collect", "--dataset", "nobody/nothing-v0"], "no local Minari dataset 'nobody/nothing-v0'"),

@@ -85,7 +85,10 @@ def test_existing_dataset_is_skipped_unless_overwrite(minari_root, tmp_path):
     path = _hdf5(minari_root, "llit/classic/CartPole-v1/expert-v0")
     mtime = path.stat().st_mtime_ns
     again = run_cli(args + ["--episodes", "3"], minari_root)
-    assert again.returncode == 0 and "exists: llit/classic/CartPole-v1/expert-v0 (2 episodes, seed 0) (differs from this request)" in again.stderr
+    assert (
+        again.returncode == 0
+        and "exists: llit/classic/CartPole-v1/expert-v0 (2 episodes, seed 0) (differs from this request)" in again.stderr
+    )
     assert path.stat().st_mtime_ns == mtime
     over = run_cli(args[:3] + ["--episodes", "3", "--overwrite", "--no-progress", "--manifest-dir", str(tmp_path)], minari_root)
     assert over.returncode == 0
@@ -94,7 +97,18 @@ def test_existing_dataset_is_skipped_unless_overwrite(minari_root, tmp_path):
 
 def _interrupted_then_resumed(minari_root, tmp_path, sig):
     """Start a real collection, stop it with `sig` once a chunk is saved, check nothing half-written, resume."""
-    args = ["-m", "llit_bench.cli", "collect", "--task", "metaworld/window-close-v3", "--episodes", "16", "--no-progress", "--manifest-dir", str(tmp_path)]
+    args = [
+        "-m",
+        "llit_bench.cli",
+        "collect",
+        "--task",
+        "metaworld/window-close-v3",
+        "--episodes",
+        "16",
+        "--no-progress",
+        "--manifest-dir",
+        str(tmp_path),
+    ]
     env = {**os.environ, "MINARI_DATASETS_PATH": str(minari_root)}
     proc = subprocess.Popen([sys.executable, *args], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     partial = minari_root / ".llit-staging" / "partial"

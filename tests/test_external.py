@@ -21,7 +21,13 @@ def _foreign_dataset(env_id: str, dataset_id: str):
         if term or trunc:
             break
     n = len(actions)
-    buf = EpisodeBuffer(observations=np.array(observations), actions=np.array(actions), rewards=np.array(rewards), terminations=np.zeros(n, bool), truncations=np.zeros(n, bool))
+    buf = EpisodeBuffer(
+        observations=np.array(observations),
+        actions=np.array(actions),
+        rewards=np.array(rewards),
+        terminations=np.zeros(n, bool),
+        truncations=np.zeros(n, bool),
+    )
     with pytest.warns(UserWarning):
         minari.create_dataset_from_buffers(dataset_id, [buf], env=env_id)
 

@@ -42,7 +42,9 @@ def measure_task(task_id: str, episodes: int, horizons: list[int], seed: int = 0
     }
 
 
-def measure_experts(tasks: list[str], episodes: int, horizons: list[int], output: str | None, workers: int = 1, seed: int = 1) -> list[dict[str, Any]]:
+def measure_experts(
+    tasks: list[str], episodes: int, horizons: list[int], output: str | None, workers: int = 1, seed: int = 1
+) -> list[dict[str, Any]]:
     """Measure every task (in parallel when workers > 1), print a table, update `output`."""
     tasks = list(dict.fromkeys(get_task(t).id for t in tasks))
     if workers > 1:
