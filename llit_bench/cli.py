@@ -97,6 +97,51 @@ def _cmd_experts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .protocol import RunConfig, run, summary_table
+
+    extra = {}
+    for kv in args.set or []:
+        key, _, value = kv.partition("=")
+        try:
+            extra[key] = json.loads(value)
+        except ValueError:
+            raise LlitError(f"--set {kv!r}: expected key=<json value>, e.g. --set coef=100") from None
+    cfg = RunConfig(
+        method=args.method,
+        sequence=args.sequence,
+        protocol=args.protocol,
+        seed=args.seed,
+        out=args.out,
+        root=args.root,
+        manifest_dir=args.manifest_dir,
+        allow_dataset_mismatch=args.allow_dataset_mismatch,
+        eval_workers=args.eval_workers,
+        resume=not args.no_resume,
+        progress=not args.no_progress,
+        extra=extra,
+        max_steps=args.max_steps,
+    )
+    result = run(cfg)
+    if "metrics" not in result:
+        print(f"stopped at step {result['stopped_at']}; resume with the same command (checkpoint {result['checkpoint']})")
+        return 0
+    print(summary_table(result))
+    print(f"result: {cfg.run_dir() / 'result.json'}")
+    return 0
+
+
+def _cmd_methods(args: argparse.Namespace) -> int:
+    from .methods import METHODS, method_class
+
+    for name in METHODS:
+        cls = method_class(name)
+        flags = ", ".join(f for f, on in (("task-aware", cls.task_aware), ("joint", cls.joint)) if on)
+        doc = (cls.__doc__ or sys.modules[cls.__module__].__doc__ or "").strip().splitlines()[0]
+        print(f"{name:10s} {('[' + flags + '] ') if flags else ''}{doc}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="llit-bench", description="Offline continual-RL datasets and benchmark for LLIT.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -131,6 +176,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--manifest-dir", default="datasets")
     p.add_argument("--root", help="Minari datasets root")
     p.set_defaults(func=_cmd_datasets)
+
+    p = sub.add_parser("run", help="train a method through a sequence under a protocol; writes a result file")
+    p.add_argument("--method", required=True, help="see `llit-bench methods`")
+    p.add_argument("--sequence", required=True)
+    p.add_argument("--protocol", default="lite", help="smoke, lite, standard or full (default lite)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs", help="results root (default ./runs)")
+    p.add_argument("--root", help="Minari datasets root")
+    p.add_argument("--manifest-dir", default="datasets")
+    p.add_argument("--allow-dataset-mismatch", action="store_true", help="use datasets whose sha256 differs from the manifest")
+    p.add_argument("--eval-workers", type=int, default=2)
+    p.add_argument("--no-resume", action="store_true", help="start over even if a checkpoint exists")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a method coefficient (JSON value)")
+    p.add_argument("--max-steps", type=int, help=argparse.SUPPRESS)
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("methods", help="list methods")
+    p.set_defaults(func=_cmd_methods)
 
     p = sub.add_parser("experts", help="measure expert success at several horizons")
     p.add_argument("--sequence")

@@ -1,0 +1,71 @@
+"""A-GEM (Chaudhry et al. 2019): project the gradient when it would raise the loss on past tasks.
+
+Episodic memory: 500 windows of K = 20 steps per finished task (10k transitions, the size
+Continual World used per task), drawn uniformly with the method's seed. At every step the
+reference gradient g_ref comes from one memory batch of the same size as the training batch; if
+g·g_ref < 0 then g ← g − (g·g_ref / g_ref·g_ref) g_ref.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..data.windows import make_batch
+from ..models.dt import dt_loss
+from .base import Method
+
+
+class AGEM(Method):
+    name = "agem"
+    defaults = {"memory_windows_per_task": 500}
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.memory: list[tuple] = []  # (TaskData, window starts)
+
+    def end_task(self, task, data):
+        n = self.extra["memory_windows_per_task"]
+        self.memory.append((data, self.rng.integers(0, len(data), size=n)))
+
+    def memory_batch(self):
+        B, K = self.train_cfg.batch_size, self.model_cfg.context
+        which = self.rng.integers(0, len(self.memory), size=B)
+        batches = []
+        for m in np.unique(which):
+            data, starts = self.memory[m]
+            s = starts[self.rng.integers(0, len(starts), size=int((which == m).sum()))]
+            end = data.starts[data.episode_of[s]] + data.lengths[data.episode_of[s]]
+            idx = s[:, None] + np.arange(K)[None]
+            mask = idx < end[:, None]
+            batches.append(make_batch(data, np.where(mask, idx, s[:, None]), mask, self.dims, self.norm))
+        from ..data.windows import concat_batches
+
+        return concat_batches(batches)
+
+    def before_step(self):
+        if not self.memory:
+            return
+        params = self.trainable_parameters()
+        g = [p.grad.detach().clone() if p.grad is not None else torch.zeros_like(p) for p in params]
+        batch = self.memory_batch()
+        self.optimizer.zero_grad(set_to_none=True)
+        with self.autocast():
+            pred, _ = self.forward(batch)
+        dt_loss(pred, batch).backward()
+        g_ref = [p.grad.detach() if p.grad is not None else torch.zeros_like(p) for p in params]
+        dot = sum((a * b).sum() for a, b in zip(g, g_ref))
+        if dot < 0:
+            ref_sq = sum((b * b).sum() for b in g_ref).clamp(min=1e-12)
+            g = [a - dot / ref_sq * b for a, b in zip(g, g_ref)]
+        for p, gi in zip(params, g):
+            p.grad = gi
+
+    def extra_state(self):
+        return {"memory": [(d.dataset_id, s) for d, s in self.memory]}
+
+    def load_extra_state(self, state):
+        self._pending_memory = state["memory"]  # resolved by the protocol, which holds the datasets
+
+    def attach_datasets(self, by_id):
+        self.memory = [(by_id[i], s) for i, s in getattr(self, "_pending_memory", [])]

@@ -1,0 +1,163 @@
+"""The method interface, and the plain learner every baseline builds on.
+
+A method is told that a task begins (with its dataset and budget), trains one gradient step at a
+time, is told the task ended, and acts from observation histories. It is never told which task it
+is evaluated on, unless it declares `task_aware = True` (the result then says so).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..data.loading import TaskData
+from ..data.windows import Batch, SequenceDims, StateNormalizer, sample_windows
+from ..models.dt import DecisionTransformer, DTConfig, configure_optimizer, dt_loss, predicted_actions
+
+
+def bf16_supported() -> bool:
+    """bf16 autocast only where the CPU has bf16 units (AVX-512 BF16 or AMX); else fp32."""
+    try:
+        flags = open("/proc/cpuinfo").read()
+    except OSError:
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation settings shared by every method (DT literature defaults, see the README)."""
+
+    lr: float = 5e-4
+    """peak AdamW learning rate"""
+    weight_decay: float = 1e-4
+    """AdamW weight decay on matrices"""
+    warmup_steps: int = 200
+    """linear warm-up at the start of every task (the optimiser is reset per task, as in Continual World)"""
+    grad_clip: float = 0.25
+    """global gradient-norm clip"""
+    batch_size: int = 64
+    """windows per gradient step"""
+    amp: str = "auto"
+    """bf16 autocast: auto (if the CPU has bf16 units), on, off"""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """method-specific coefficients (see each method's docstring)"""
+
+
+class Method:
+    """Plain sequential fine-tuning of one Decision Transformer: the `finetune` baseline."""
+
+    name = "finetune"
+    task_aware = False
+    joint = False  # sees every task's data from the start (multitask)
+    defaults: dict[str, Any] = {}
+
+    def __init__(self, train: TrainConfig, model: DTConfig, dims: SequenceDims, norm: StateNormalizer, seed: int, n_tasks: int = 1):
+        self.train_cfg, self.model_cfg, self.dims, self.norm, self.seed, self.n_tasks = train, model, dims, norm, seed, n_tasks
+        self.extra = {**self.defaults, **train.extra}
+        torch.manual_seed(seed)
+        self.model = DecisionTransformer(model)
+        self.rng = np.random.default_rng([seed, 1])
+        self.data: TaskData | None = None
+        self.task = -1
+        self.steps_in_task = 0
+        self.task_steps = 0
+        self.optimizer = configure_optimizer(self.trainable_parameters(), train.lr, train.weight_decay)
+        self.use_amp = train.amp == "on" or (train.amp == "auto" and bf16_supported())
+
+    # -- what the protocol calls -------------------------------------------------------------
+    def begin_sequence(self, datas: list[TaskData]) -> None:
+        """Called once with every dataset; only `joint` methods may use it."""
+
+    def begin_task(self, task: int, data: TaskData, steps: int) -> None:
+        self.task, self.data, self.task_steps, self.steps_in_task = task, data, steps, 0
+        self.optimizer = configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
+
+    def end_task(self, task: int, data: TaskData) -> None:
+        pass
+
+    def train_step(self) -> float:
+        self.model.train()
+        lr = self.train_cfg.lr * min(1.0, (self.steps_in_task + 1) / max(1, self.train_cfg.warmup_steps))
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        batch = self.sample()
+        with self.autocast():
+            pred, tokens = self.forward(batch)
+        loss = dt_loss(pred, batch) + self.penalty(batch, tokens)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.before_step()
+        torch.nn.utils.clip_grad_norm_(self.trainable_parameters(), self.train_cfg.grad_clip)
+        self.optimizer.step()
+        self.after_step()
+        self.steps_in_task += 1
+        return loss.detach()
+
+    @torch.no_grad()
+    def act(self, states, actions, rtg, timesteps, pos: int, act_mask, discrete, task_index) -> torch.Tensor:
+        """Actions (N, A) for the step at window position `pos`; `task_index` only for task-aware methods."""
+        self.model.eval()
+        with self.autocast():
+            pred = self.forward_eval(states, actions, rtg, timesteps, task_index if self.task_aware else None)
+        return predicted_actions(pred[:, pos].float(), act_mask, discrete)
+
+    # -- hooks for subclasses ----------------------------------------------------------------
+    def trainable_parameters(self) -> list[torch.nn.Parameter]:
+        return [p for p in self.model.parameters() if p.requires_grad]
+
+    def sample(self) -> Batch:
+        return sample_windows(self.data, self.train_cfg.batch_size, self.model_cfg.context, self.dims, self.norm, self.rng)
+
+    def forward(self, batch: Batch):
+        return self.model(batch.states, batch.actions, batch.rtg, batch.timesteps)
+
+    def forward_eval(self, states, actions, rtg, timesteps, task_index):
+        return self.model(states, actions, rtg, timesteps)[0]
+
+    def penalty(self, batch: Batch, tokens) -> torch.Tensor:
+        return torch.zeros(())
+
+    def before_step(self) -> None:
+        pass
+
+    def after_step(self) -> None:
+        pass
+
+    def autocast(self):
+        return torch.autocast("cpu", dtype=torch.bfloat16) if self.use_amp else contextlib.nullcontext()
+
+    # -- checkpoints -------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "task": self.task,
+            "steps_in_task": self.steps_in_task,
+            "extra_state": self.extra_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any], data: TaskData | None, task_steps: int) -> None:
+        self.model.load_state_dict(state["model"])
+        self.task, self.steps_in_task, self.data, self.task_steps = state["task"], state["steps_in_task"], data, task_steps
+        self.load_extra_state(state["extra_state"])
+        self.optimizer = configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+
+    def extra_state(self) -> dict[str, Any]:
+        return {}
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        pass
+
+    def config(self) -> dict[str, Any]:
+        return {"train": asdict(self.train_cfg) | {"extra": self.extra}, "model": asdict(self.model_cfg), "task_aware": self.task_aware, "joint": self.joint}
+

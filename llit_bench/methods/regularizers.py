@@ -1,0 +1,88 @@
+"""Parameter-regularisation baselines: L2, EWC, MAS.
+
+After each task the parameters θ* and an importance Ω are stored; later tasks add
+λ Σ_i Ω_i (θ_i − θ*_i)² to the loss, with Ω summed over finished tasks.
+- `l2`: Ω = 1.
+- `ewc` (Kirkpatrick et al. 2017): Ω = diagonal empirical Fisher, mean squared gradient of the
+  action loss over 10 batches (as L2M's EWC for DT).
+- `mas` (Aljundi et al. 2018): Ω = mean |∂‖f(x)‖² / ∂θ| of the action outputs over 10 batches.
+Coefficients: EWC λ = 400 is L2M's value for a Decision Transformer. No DT precedent exists for
+L2 and MAS; we keep Continual World's ratios to EWC (L2 10×, MAS 1×): λ = 4000 and 400.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..models.dt import dt_loss
+from .base import Method
+
+
+class L2(Method):
+    name = "l2"
+    defaults = {"coef": 4000.0, "importance_batches": 10}
+
+    def begin_task(self, task, data, steps):
+        super().begin_task(task, data, steps)
+
+    def end_task(self, task, data):
+        omega = self.importance()
+        self.anchor = [p.detach().clone() for p in self.trainable_parameters()]
+        prev = getattr(self, "omega", None)
+        self.omega = omega if prev is None else [a + b for a, b in zip(prev, omega)]
+
+    def importance(self) -> list[torch.Tensor]:
+        return [torch.ones_like(p) for p in self.trainable_parameters()]
+
+    def penalty(self, batch, tokens):
+        if getattr(self, "omega", None) is None:
+            return torch.zeros(())
+        total = sum((o * (p - a) ** 2).sum() for p, a, o in zip(self.trainable_parameters(), self.anchor, self.omega))
+        return self.extra["coef"] * total
+
+    def extra_state(self):
+        return {"anchor": getattr(self, "anchor", None), "omega": getattr(self, "omega", None)}
+
+    def load_extra_state(self, state):
+        self.anchor, self.omega = state["anchor"], state["omega"]
+
+
+class EWC(L2):
+    name = "ewc"
+    defaults = {"coef": 400.0, "importance_batches": 10}
+
+    def importance(self):
+        params = self.trainable_parameters()
+        fisher = [torch.zeros_like(p) for p in params]
+        self.model.eval()  # no dropout noise in the importance
+        n = self.extra["importance_batches"]
+        for _ in range(n):
+            batch = self.sample()
+            self.model.zero_grad(set_to_none=True)
+            dt_loss(self.forward(batch)[0], batch).backward()
+            for f, p in zip(fisher, params):
+                if p.grad is not None:
+                    f += p.grad.detach() ** 2 / n
+        self.model.zero_grad(set_to_none=True)
+        return fisher
+
+
+class MAS(L2):
+    name = "mas"
+    defaults = {"coef": 400.0, "importance_batches": 10}
+
+    def importance(self):
+        params = self.trainable_parameters()
+        omega = [torch.zeros_like(p) for p in params]
+        self.model.eval()
+        n = self.extra["importance_batches"]
+        for _ in range(n):
+            batch = self.sample()
+            self.model.zero_grad(set_to_none=True)
+            pred = self.forward(batch)[0]
+            ((pred**2).sum(-1) * batch.mask).sum().div(batch.mask.sum()).backward()
+            for o, p in zip(omega, params):
+                if p.grad is not None:
+                    o += p.grad.detach().abs() / n
+        self.model.zero_grad(set_to_none=True)
+        return omega

@@ -1,0 +1,189 @@
+"""Decision Transformer (Chen et al. 2021), GPT-2 style, in one file.
+
+Tokens per step are (R̂_t, s_t, a_t); the action a_t is predicted from the output at s_t's token.
+Blocks are pre-LayerNorm with causal `scaled_dot_product_attention`. Each block has modulation
+hooks (IA)^3-style, as in L2M: keys and values are scaled by l_k, l_v (d) and the MLP's
+post-activation features by l_ff (4d). They are identity unless a `Modulation` is passed.
+Position is carried only by the learned timestep embedding (kzl/decision-transformer, L2M).
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+@dataclass
+class DTConfig:
+    """Decision Transformer size; defaults are kzl/decision-transformer's (embed 128, 3 layers, K = 20)."""
+
+    state_dim: int
+    """padded observation dims of the sequence"""
+    act_dim: int
+    """padded action dims of the sequence (discrete actions are one-hot)"""
+    n_embd: int = 128
+    """token embedding width d"""
+    n_layer: int = 3
+    """transformer blocks"""
+    n_head: int = 1
+    """attention heads"""
+    context: int = 20
+    """K, the number of steps in the context window"""
+    max_timestep: int = 1000
+    """size of the timestep embedding table"""
+    dropout: float = 0.1
+    """dropout on embeddings, attention output and MLP"""
+
+
+@dataclass
+class Modulation:
+    """Per-sample modulation vectors for every block: shapes (n_layer, B, d), (n_layer, B, d), (n_layer, B, 4d)."""
+
+    l_k: torch.Tensor
+    l_v: torch.Tensor
+    l_ff: torch.Tensor
+
+
+class CausalSelfAttention(nn.Module):
+    def __init__(self, cfg: DTConfig):
+        super().__init__()
+        self.c_attn = nn.Linear(cfg.n_embd, 3 * cfg.n_embd)
+        self.c_proj = nn.Linear(cfg.n_embd, cfg.n_embd)
+        self.resid_dropout = nn.Dropout(cfg.dropout)
+        self.n_head, self.dropout = cfg.n_head, cfg.dropout
+
+    def forward(self, x: torch.Tensor, l_k: torch.Tensor | None = None, l_v: torch.Tensor | None = None) -> torch.Tensor:
+        B, T, C = x.shape
+        q, k, v = self.c_attn(x).split(C, dim=2)
+        if l_k is not None:  # (B, C): L2M scales keys and values after the projection, before heads split
+            k = k * l_k[:, None, :]
+            v = v * l_v[:, None, :]
+        hs = C // self.n_head
+        q, k, v = (t.view(B, T, self.n_head, hs).transpose(1, 2) for t in (q, k, v))  # (B, nh, T, hs)
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
+        y = y.transpose(1, 2).contiguous().view(B, T, C)
+        return self.resid_dropout(self.c_proj(y))
+
+
+class MLP(nn.Module):
+    def __init__(self, cfg: DTConfig):
+        super().__init__()
+        self.c_fc = nn.Linear(cfg.n_embd, 4 * cfg.n_embd)
+        self.c_proj = nn.Linear(4 * cfg.n_embd, cfg.n_embd)
+        self.dropout = nn.Dropout(cfg.dropout)
+
+    def forward(self, x: torch.Tensor, l_ff: torch.Tensor | None = None) -> torch.Tensor:
+        h = F.gelu(self.c_fc(x))  # (B, T, 4C)
+        if l_ff is not None:  # post-activation, as L2M's `ia3_lff_pre=False`
+            h = h * l_ff[:, None, :]
+        return self.dropout(self.c_proj(h))
+
+
+class Block(nn.Module):
+    def __init__(self, cfg: DTConfig):
+        super().__init__()
+        self.ln_1 = nn.LayerNorm(cfg.n_embd)
+        self.attn = CausalSelfAttention(cfg)
+        self.ln_2 = nn.LayerNorm(cfg.n_embd)
+        self.mlp = MLP(cfg)
+
+    def forward(self, x, l_k=None, l_v=None, l_ff=None):
+        x = x + self.attn(self.ln_1(x), l_k, l_v)
+        return x + self.mlp(self.ln_2(x), l_ff)
+
+
+class DecisionTransformer(nn.Module):
+    def __init__(self, cfg: DTConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.n_embd
+        self.embed_timestep = nn.Embedding(cfg.max_timestep, d)
+        self.embed_return = nn.Linear(1, d)
+        self.embed_state = nn.Linear(cfg.state_dim, d)
+        self.embed_action = nn.Linear(cfg.act_dim, d)
+        self.embed_ln = nn.LayerNorm(d)
+        self.drop = nn.Dropout(cfg.dropout)
+        self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.n_layer)])
+        self.ln_f = nn.LayerNorm(d)
+        self.predict_action = nn.Linear(d, cfg.act_dim)
+        self.apply(self._init_weights)
+        for name, p in self.named_parameters():  # GPT-2: scaled init of residual projections
+            if name.endswith("c_proj.weight"):
+                nn.init.normal_(p, mean=0.0, std=0.02 / math.sqrt(2 * cfg.n_layer))
+
+    @staticmethod
+    def _init_weights(m: nn.Module) -> None:
+        if isinstance(m, nn.Linear):
+            nn.init.normal_(m.weight, mean=0.0, std=0.02)
+            nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.Embedding):
+            nn.init.normal_(m.weight, mean=0.0, std=0.02)
+
+    def embed(self, states, actions, rtg, timesteps) -> torch.Tensor:
+        """Stacked, embedded tokens (B, 3K, d) in the order R̂_1, s_1, a_1, R̂_2, …"""
+        B, K, _ = states.shape
+        time = self.embed_timestep(timesteps)  # (B, K, d)
+        tokens = torch.stack([self.embed_return(rtg) + time, self.embed_state(states) + time, self.embed_action(actions) + time], dim=2)
+        return self.embed_ln(tokens.reshape(B, 3 * K, -1))
+
+    def forward(self, states, actions, rtg, timesteps, modulation: Modulation | None = None, tokens: torch.Tensor | None = None):
+        """Action predictions (B, K, A) and the state-token embeddings (B, K, d) the pool's query uses."""
+        B, K, _ = states.shape
+        x = self.embed(states, actions, rtg, timesteps) if tokens is None else tokens
+        state_tokens = x[:, 1::3]  # after embedding + timestep + embed_ln, before the transformer (L2M)
+        x = self.drop(x)
+        for i, block in enumerate(self.blocks):
+            if modulation is None:
+                x = block(x)
+            else:
+                x = block(x, modulation.l_k[i], modulation.l_v[i], modulation.l_ff[i])
+        x = self.ln_f(x).reshape(B, K, 3, -1)
+        return self.predict_action(x[:, :, 1]), state_tokens  # a_t from s_t's output
+
+
+def dt_loss(pred: torch.Tensor, batch) -> torch.Tensor:
+    """Masked action loss: MSE on tanh outputs for continuous tasks, cross-entropy for discrete ones."""
+    mask = batch.mask  # (B, K)
+    am = batch.act_mask[:, None, :]  # (B, 1, A)
+    disc = batch.discrete  # (B,)
+    pred = pred.float()
+    loss = pred.new_zeros(())
+    n = mask.sum().clamp(min=1)
+    if (~disc).any():
+        c = ~disc
+        err = ((torch.tanh(pred[c]) - batch.actions[c]) ** 2 * am[c]).sum(-1) / am[c].sum(-1)  # (b, K)
+        loss = loss + (err * mask[c]).sum() / n
+    if disc.any():
+        logits = pred[disc].masked_fill(am[disc] == 0, -1e9)  # (b, K, A)
+        ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), batch.actions[disc].argmax(-1).reshape(-1), reduction="none")
+        loss = loss + (ce * mask[disc].reshape(-1)).sum() / n
+    return loss
+
+
+def predicted_actions(pred: torch.Tensor, act_mask: torch.Tensor, discrete: torch.Tensor) -> torch.Tensor:
+    """Env actions from head outputs (B, A): tanh for continuous, one-hot argmax (over valid dims) for discrete."""
+    cont = torch.tanh(pred) * act_mask
+    logits = pred.masked_fill(act_mask == 0, -1e9)
+    onehot = F.one_hot(logits.argmax(-1), pred.shape[-1]).to(pred.dtype)
+    return torch.where(discrete[:, None], onehot, cont)
+
+
+def configure_optimizer(params, lr: float, weight_decay: float, betas=(0.9, 0.999)) -> torch.optim.AdamW:
+    """AdamW with decay only on matrices (nanoGPT); fused kernel where this torch build has one, CPU included."""
+    params = [p for p in params if p.requires_grad]
+    groups = [
+        {"params": [p for p in params if p.dim() >= 2], "weight_decay": weight_decay},
+        {"params": [p for p in params if p.dim() < 2], "weight_decay": 0.0},
+    ]
+    kwargs = {}
+    if "fused" in inspect.signature(torch.optim.AdamW).parameters:
+        kwargs["fused"] = True
+    try:
+        return torch.optim.AdamW(groups, lr=lr, betas=betas, **kwargs)
+    except (RuntimeError, ValueError):  # fused unsupported for this device/dtype
+        return torch.optim.AdamW(groups, lr=lr, betas=betas)

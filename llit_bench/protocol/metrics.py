@@ -1,0 +1,68 @@
+"""P, F and G from a success matrix, exactly as the design defines them.
+
+The matrix `success[e, i]` is task i's success rate at evaluation e; `steps[e]` is the global
+gradient step of evaluation e; task i trains on steps (i·δ, (i+1)·δ].
+- P = mean_i success[end, i]
+- F = mean_i (success at the end of task i's training − success[end, i])
+- G = mean_i (steps into task i's window until two consecutive evaluations of task i reach the
+  threshold) / δ, and 1 for a task that never does. The step counted is that of the second one.
+- forward transfer (Continual World): FT_i = (AUC_i − AUC_i^b) / (1 − AUC_i^b), AUC the mean success
+  of task i over its own window, b a single-task reference run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _window(steps: np.ndarray, i: int, delta: int) -> np.ndarray:
+    return np.flatnonzero((steps > i * delta) & (steps <= (i + 1) * delta))
+
+
+def average_performance(success: np.ndarray) -> float:
+    return float(np.mean(success[-1]))
+
+
+def forgetting(success: np.ndarray, steps: np.ndarray, delta: int) -> float:
+    n_tasks = success.shape[1]
+    out = []
+    for i in range(n_tasks):
+        at_end = np.flatnonzero(steps == (i + 1) * delta)
+        if len(at_end) == 0:
+            raise ValueError(f"no evaluation at the end of task {i} (step {(i + 1) * delta})")
+        out.append(success[at_end[-1], i] - success[-1, i])
+    return float(np.mean(out))
+
+
+def generalisation(success: np.ndarray, steps: np.ndarray, delta: int, threshold: float = 0.9, consecutive: int = 2) -> float:
+    n_tasks = success.shape[1]
+    out = []
+    for i in range(n_tasks):
+        w = _window(steps, i, delta)
+        value = 1.0
+        run = 0
+        for e in w:
+            run = run + 1 if success[e, i] >= threshold else 0
+            if run >= consecutive:
+                value = (steps[e] - i * delta) / delta
+                break
+        out.append(value)
+    return float(np.mean(out))
+
+
+def forward_transfer(success: np.ndarray, steps: np.ndarray, delta: int, reference_auc: np.ndarray) -> float:
+    out = []
+    for i in range(success.shape[1]):
+        auc = float(np.mean(success[_window(steps, i, delta), i]))
+        b = float(reference_auc[i])
+        out.append((auc - b) / (1 - b) if b < 1 else 0.0)
+    return float(np.mean(out))
+
+
+def compute_metrics(success, steps, delta: int, threshold: float = 0.9, consecutive: int = 2) -> dict[str, float]:
+    success, steps = np.asarray(success, dtype=float), np.asarray(steps)
+    return {
+        "P": average_performance(success),
+        "F": forgetting(success, steps, delta),
+        "G": generalisation(success, steps, delta, threshold, consecutive),
+    }

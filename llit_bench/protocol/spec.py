@@ -1,0 +1,56 @@
+"""Versioned protocol files (`llit_bench/protocol/files/<id>.json`): the fixed rules of a run."""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+from dataclasses import asdict, dataclass
+from importlib import resources
+
+from ..errors import LlitError
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """What every method is held to on a sequence."""
+
+    id: str
+    version: int
+    description: str
+    sequences: tuple[str, ...]
+    steps_per_task: int  # δ
+    eval_every: int  # E; divides δ so that every task ends with an evaluation
+    eval_episodes: int  # per task, per evaluation
+    horizon: int  # episode cap at evaluation (the card's own when smaller)
+    threshold: float  # success level for G
+    consecutive: int  # evaluations in a row at the threshold for G
+    eval_seed: int
+    seeds: tuple[int, ...]  # the seeds a leaderboard entry must report
+    quality: str  # dataset quality trained on
+    target_return: float  # the one conditioning return for every task (scaled units)
+    context: int  # K
+    batch_size: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def allows(self, sequence: str) -> bool:
+        return any(fnmatch.fnmatch(sequence, pattern) for pattern in self.sequences)
+
+
+def protocol_ids() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("llit_bench.protocol").joinpath("files").iterdir() if p.name.endswith(".json"))
+
+
+def load_protocol(protocol_id: str, sequence: str | None = None) -> Protocol:
+    ids = protocol_ids()
+    if protocol_id not in ids:
+        raise LlitError(f"unknown protocol {protocol_id!r}; valid: {', '.join(ids)}")
+    d = json.loads(resources.files("llit_bench.protocol").joinpath("files", f"{protocol_id}.json").read_text())
+    d["sequences"], d["seeds"] = tuple(d["sequences"]), tuple(d["seeds"])
+    proto = Protocol(**d)
+    if proto.steps_per_task % proto.eval_every:
+        raise ValueError(f"protocol {protocol_id}: eval_every must divide steps_per_task")
+    if sequence is not None and not proto.allows(sequence):
+        raise LlitError(f"protocol {protocol_id!r} is not defined for sequence {sequence!r}; it covers {', '.join(proto.sequences)}")
+    return proto
