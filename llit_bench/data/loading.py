@@ -53,7 +53,9 @@ def locate_dataset(card: TaskCard, quality: str, root: str | None = None) -> str
     """Id of the task's dataset; a clear error with the command to make it if it is missing."""
     did = make_dataset_id(card, quality)
     if not (dataset_path(did, root) / "data" / "main_data.hdf5").exists():
-        raise LlitError(f"dataset {did} not found under {datasets_root(root)}; make it with `llit-bench collect --task {card.id} --quality {quality}`")
+        raise LlitError(
+            f"dataset {did} not found under {datasets_root(root)}; make it with `llit-bench collect --task {card.id} --quality {quality}`"
+        )
     return did
 
 

@@ -29,7 +29,8 @@ def evaluation_episodes(task_ids: list[str], episodes_per_task: int, eval_seed: 
     out = []
     for i, tid in enumerate(task_ids):
         card = get_task(tid)
-        h = min(horizon, card.horizon) if horizon else card.horizon
+        # the protocol's horizon is Continual World's cap for Meta-World; other tasks keep their own
+        h = min(horizon, card.horizon) if horizon and card.domain == "metaworld" else card.horizon
         for j in range(episodes_per_task):
             if card.domain == "metaworld":
                 n = len(EVALUATION_GOALS)

@@ -8,8 +8,8 @@ Finished episodes stop stepping; their rows keep being computed (cheaper than re
 from __future__ import annotations
 
 import multiprocessing as mp
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import torch
@@ -40,7 +40,9 @@ def _worker(conn, episodes: list[EvalEpisode]) -> None:
                     continue
                 a = int(actions[i]) if card.discrete_actions else actions[i]
                 obs, r, term, trunc, info = env.step(a)
-                out.append((obs, float(r), bool(term or trunc), bool(info.get(card.success.key, False)) if card.success.kind == "info" else False))
+                out.append(
+                    (obs, float(r), bool(term or trunc), bool(info.get(card.success.key, False)) if card.success.kind == "info" else False)
+                )
             conn.send(out)
         elif cmd == "close":
             for env in envs:
@@ -145,13 +147,24 @@ def evaluate(pool: EnvPool, policy: Policy, dims, norm, K: int, target_return: f
     for t in range(H):
         lo = max(0, t - K + 1)
         with torch.no_grad():
-            a = policy(states[:, lo : t + 1], actions[:, lo : t + 1], rtg[:, lo : t + 1], timesteps[:, lo : t + 1], t - lo, act_mask, discrete, task_index)
+            a = policy(
+                states[:, lo : t + 1],
+                actions[:, lo : t + 1],
+                rtg[:, lo : t + 1],
+                timesteps[:, lo : t + 1],
+                t - lo,
+                act_mask,
+                discrete,
+                task_index,
+            )
         actions[:, t] = a
         env_actions = a.numpy()
         env_actions = np.where(discrete.numpy()[:, None], env_actions.argmax(-1)[:, None], env_actions)
         act_list = np.empty(N, dtype=object)
         for i, c in enumerate(cards):
-            act_list[i] = int(env_actions[i, 0]) if c.discrete_actions else env_actions[i, : len(c.action_descriptions["space"])].astype(np.float32)
+            act_list[i] = (
+                int(env_actions[i, 0]) if c.discrete_actions else env_actions[i, : len(c.action_descriptions["space"])].astype(np.float32)
+            )
         out = pool.step(act_list, active)
         rows = []
         for i, o in enumerate(out):

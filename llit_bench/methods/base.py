@@ -159,5 +159,9 @@ class Method:
         pass
 
     def config(self) -> dict[str, Any]:
-        return {"train": asdict(self.train_cfg) | {"extra": self.extra}, "model": asdict(self.model_cfg), "task_aware": self.task_aware, "joint": self.joint}
-
+        return {
+            "train": asdict(self.train_cfg) | {"extra": self.extra},
+            "model": asdict(self.model_cfg),
+            "task_aware": self.task_aware,
+            "joint": self.joint,
+        }

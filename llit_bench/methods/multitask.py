@@ -28,4 +28,6 @@ class Multitask(Method):
     def sample(self):
         B, n = self.train_cfg.batch_size, len(self.all_data)
         sizes = [B // n + (1 if i < B % n else 0) for i in range(n)]
-        return concat_batches([sample_windows(d, s, self.model_cfg.context, self.dims, self.norm, self.rng) for d, s in zip(self.all_data, sizes) if s])
+        return concat_batches(
+            [sample_windows(d, s, self.model_cfg.context, self.dims, self.norm, self.rng) for d, s in zip(self.all_data, sizes) if s]
+        )

@@ -24,7 +24,10 @@ def plot_success(result: dict, path: Path) -> None:
         ax.tick_params(labelsize=7)
     axes[-1, 0].set_xlabel("gradient steps")
     m = result["metrics"]
-    fig.suptitle(f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']}), seed {result['seed']}: P {m['P']:.2f} F {m['F']:.2f} G {m['G']:.2f}", fontsize=9)
+    fig.suptitle(
+        f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']}), seed {result['seed']}: P {m['P']:.2f} F {m['F']:.2f} G {m['G']:.2f}",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

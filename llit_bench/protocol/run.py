@@ -92,8 +92,8 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     """Train `cfg.method` through the sequence under the protocol; returns the result dict."""
     t_start = time.perf_counter()
     cls = method_class(cfg.method)
-    proto = load_protocol(cfg.protocol, cfg.sequence)
     tasks = list(get_sequence(cfg.sequence))
+    proto = load_protocol(cfg.protocol, cfg.sequence)
     cards = [get_task(t) for t in tasks]
     delta, n_tasks = proto.steps_per_task, len(tasks)
     run_dir = cfg.run_dir()
@@ -187,7 +187,9 @@ def run(cfg: RunConfig) -> dict[str, Any]:
         "method": {"name": cfg.method, "config": method.config(), "task_aware": cls.task_aware, "joint": cls.joint},
         "protocol": {"id": proto.id, "version": proto.version, "spec": proto.to_dict()},
         "sequence": {"name": cfg.sequence, "tasks": tasks},
-        "datasets": [{"task": d.card.id, "id": d.dataset_id, "sha256": d.sha256, "in_manifest": hashes.get(d.dataset_id) == d.sha256} for d in datas],
+        "datasets": [
+            {"task": d.card.id, "id": d.dataset_id, "sha256": d.sha256, "in_manifest": hashes.get(d.dataset_id) == d.sha256} for d in datas
+        ],
         "state_normalisation": "statistics of the first task's dataset, frozen",
         "seed": cfg.seed,
         "success_matrix": {"steps": state["steps"], "tasks": tasks, "success": state["success"]},
@@ -225,7 +227,9 @@ def _identity(cfg: RunConfig, proto) -> dict:
 
 def summary_table(result: dict) -> str:
     m = result["metrics"]
-    lines = [f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']} v{result['protocol']['version']}, seed {result['seed']})"]
+    lines = [
+        f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']} v{result['protocol']['version']}, seed {result['seed']})"
+    ]
     lines.append(f"  P {m['P']:.3f}   F {m['F']:.3f}   G {m['G']:.3f}")
     final = result["success_matrix"]["success"][-1]
     for task, s in zip(result["sequence"]["tasks"], final):

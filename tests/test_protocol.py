@@ -1,0 +1,154 @@
+"""The real `llit-bench run` entry point on the smoke sequence and protocol, for every method."""
+
+import json
+
+import numpy as np
+import pytest
+
+from llit_bench.methods import METHODS
+from llit_bench.protocol import RunConfig, compute_metrics, run
+
+from .conftest import run_cli
+
+
+def _cfg(smoke_datasets, tmp_path, method, **kw):
+    root, manifest = smoke_datasets
+    return RunConfig(
+        method=method,
+        sequence="smoke",
+        protocol="smoke",
+        out=str(tmp_path / "runs"),
+        root=str(root),
+        manifest_dir=str(manifest.parent),
+        progress=False,
+        **kw,
+    )
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets, tmp_path):
+    result = run(_cfg(smoke_datasets, tmp_path, method))
+    sm = result["success_matrix"]
+    assert sm["steps"] == [20, 40, 60, 80] and np.asarray(sm["success"]).shape == (4, 2)
+    assert result["metrics"] == compute_metrics(sm["success"], sm["steps"], 40)  # numbers follow from the matrix
+    assert all(d["in_manifest"] for d in result["datasets"]) and len(result["datasets"][0]["sha256"]) == 64
+    assert result["method"]["task_aware"] == (method == "packnet") and result["method"]["joint"] == (method == "multitask")
+    assert result["timing"]["train_steps_per_s"] and result["package_versions"]["torch"].startswith("2.13")
+    run_dir = tmp_path / "runs" / "smoke" / "smoke" / method / "seed0"
+    assert json.loads((run_dir / "result.json").read_text())["metrics"] == result["metrics"]
+    assert (run_dir / "success.png").stat().st_size > 1000 and (run_dir / "checkpoint.pt").exists()
+
+
+def test_same_seed_same_matrix_and_resume_matches_uninterrupted(smoke_datasets, tmp_path):
+    a = run(_cfg(smoke_datasets, tmp_path / "a", "ewc"))
+    b = run(_cfg(smoke_datasets, tmp_path / "b", "ewc"))
+    assert a["success_matrix"] == b["success_matrix"] and a["returns_matrix"] == b["returns_matrix"]
+    stopped = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", max_steps=60))  # killed after task 0 and half of task 1
+    assert stopped["stopped_at"] == 60
+    resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc"))
+    assert resumed["success_matrix"] == a["success_matrix"] and resumed["returns_matrix"] == a["returns_matrix"]
+
+
+def test_bad_input(smoke_datasets, tmp_path):
+    root, manifest = smoke_datasets
+    base = [
+        "run",
+        "--sequence",
+        "smoke",
+        "--protocol",
+        "smoke",
+        "--out",
+        str(tmp_path / "runs"),
+        "--manifest-dir",
+        str(manifest.parent),
+        "--no-progress",
+    ]
+    cases = [
+        (["--method", "sgd"], "unknown method 'sgd'; valid: finetune, l2, ewc"),
+        (["--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'; valid: full, lite, smoke, standard"),
+        (["--method", "finetune", "--sequence", "cw99"], "unknown sequence 'cw99'"),
+        (["--method", "finetune", "--sequence", "mixed-3-s0"], "llit-bench collect --task"),
+    ]
+    for extra, message in cases:
+        res = run_cli(base + extra, root)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and message in lines[0], res.stderr
+
+
+def test_dataset_hash_mismatch_is_refused_unless_allowed(smoke_datasets, tmp_path):
+    root, manifest = smoke_datasets
+    m = json.loads(manifest.read_text())
+    m["datasets"][0]["sha256"] = "0" * 64
+    (tmp_path / "man").mkdir()
+    (tmp_path / "man" / "smoke.json").write_text(json.dumps(m))
+    args = [
+        "run",
+        "--method",
+        "finetune",
+        "--sequence",
+        "smoke",
+        "--protocol",
+        "smoke",
+        "--out",
+        str(tmp_path / "runs"),
+        "--manifest-dir",
+        str(tmp_path / "man"),
+        "--no-progress",
+    ]
+    res = run_cli(args, root)
+    assert res.returncode == 2 and "differs from the manifest" in res.stderr and "--allow-dataset-mismatch" in res.stderr
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").rglob("result.json"))
+    ok = run_cli(args + ["--allow-dataset-mismatch"], root)
+    assert ok.returncode == 0, ok.stderr
+    result = json.loads(next((tmp_path / "runs").rglob("result.json")).read_text())
+    assert result["datasets"][0]["in_manifest"] is False
+
+
+def test_corrupt_checkpoint_is_named(smoke_datasets, tmp_path):
+    cfg = _cfg(smoke_datasets, tmp_path, "finetune", max_steps=20)
+    run(cfg)
+    ckpt = cfg.run_dir() / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:100])
+    root, manifest = smoke_datasets
+    res = run_cli(
+        [
+            "run",
+            "--method",
+            "finetune",
+            "--sequence",
+            "smoke",
+            "--protocol",
+            "smoke",
+            "--out",
+            cfg.out,
+            "--manifest-dir",
+            str(manifest.parent),
+            "--no-progress",
+        ],
+        root,
+    )
+    assert res.returncode == 2 and f"corrupt checkpoint {ckpt}" in res.stderr and "--no-resume" in res.stderr
+
+
+def test_mixed_cross_domain_sequence_runs_end_to_end(tmp_path, minari_root):
+    """Meta-World, classic control and Box2D in one model: heterogeneous dims, discrete actions."""
+    from llit_bench.collect import CollectConfig, collect
+    from llit_bench.tasks import domain_available, get_sequence, get_task
+
+    tasks = get_sequence("mixed-3-s0")
+    if not all(domain_available(get_task(t).domain) for t in tasks):
+        pytest.skip("a domain of mixed-3-s0 is not installed")
+    collect(CollectConfig(tasks=list(tasks), episodes=2, progress=False, manifest=str(tmp_path / "man" / "mixed-3-s0.json")))
+    cfg = RunConfig(
+        method="finetune",
+        sequence="mixed-3-s0",
+        protocol="smoke",
+        out=str(tmp_path / "runs"),
+        manifest_dir=str(tmp_path / "man"),
+        progress=False,
+    )
+    result = run(cfg)
+    assert np.asarray(result["success_matrix"]["success"]).shape == (6, 3)
+    assert result["method"]["config"]["model"]["state_dim"] == max(len(get_task(t).obs_descriptions["space"]) for t in tasks)
+    assert {get_task(t).domain for t in tasks} >= {"metaworld", "classic"}
+    assert all(d["in_manifest"] for d in result["datasets"])
