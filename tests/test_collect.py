@@ -104,7 +104,7 @@ def _interrupted_then_resumed(minari_root, tmp_path, sig):
         "--task",
         "metaworld/window-close-v3",
         "--episodes",
-        "16",
+        "60",
         "--no-progress",
         "--manifest-dir",
         str(tmp_path),
@@ -115,6 +115,7 @@ def _interrupted_then_resumed(minari_root, tmp_path, sig):
     deadline = time.time() + 120
     while time.time() < deadline and not any(partial.glob("*/chunk_*.pkl")):
         time.sleep(0.05)
+    assert proc.poll() is None, "collection finished before it could be interrupted"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     did = "llit/metaworld/window-close-v3/expert-v0"
@@ -123,7 +124,7 @@ def _interrupted_then_resumed(minari_root, tmp_path, sig):
     resumed = run_cli(args[2:], minari_root)
     assert resumed.returncode == 0, resumed.stderr
     assert "resuming" in resumed.stderr
-    assert minari.load_dataset(did).total_episodes == 16
+    assert minari.load_dataset(did).total_episodes == 60
     return proc.returncode, err, sha256_file(_hdf5(minari_root, did))
 
 
@@ -131,7 +132,7 @@ def test_ctrl_c_keeps_finished_chunks_and_rerun_matches_uninterrupted(minari_roo
     rc, err, resumed_hash = _interrupted_then_resumed(minari_root, tmp_path, signal.SIGINT)
     assert rc == 130 and "interrupted" in err and "rerun the same command" in err and "Traceback" not in err
     other = tmp_path / "other"
-    collect(CollectConfig(tasks=["metaworld/window-close-v3"], episodes=16, progress=False, root=str(other)))
+    collect(CollectConfig(tasks=["metaworld/window-close-v3"], episodes=60, progress=False, root=str(other)))
     assert sha256_file(_hdf5(other, "llit/metaworld/window-close-v3/expert-v0")) == resumed_hash
 
 
