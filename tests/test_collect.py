@@ -110,7 +110,17 @@ def _interrupted_then_resumed(minari_root, tmp_path, sig):
         str(tmp_path),
     ]
     env = {**os.environ, "MINARI_DATASETS_PATH": str(minari_root)}
-    proc = subprocess.Popen([sys.executable, *args], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell without job control starts background commands with SIGINT ignored, and Python keeps
+    # it ignored; restore the default so the child sees Ctrl-C as a user at a terminal would send it.
+    proc = subprocess.Popen(
+        [sys.executable, *args],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     partial = minari_root / ".llit-staging" / "partial"
     deadline = time.time() + 120
     while time.time() < deadline and not any(partial.glob("*/chunk_*.pkl")):
