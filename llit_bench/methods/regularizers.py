@@ -46,25 +46,29 @@ class L2(Method):
     def load_extra_state(self, state):
         self.anchor, self.omega = state["anchor"], state["omega"]
 
+    def _accumulate(self, objective, transform) -> list[torch.Tensor]:
+        """Mean over `importance_batches` batches of transform(∂ objective(batch) / ∂θ)."""
+        params = self.trainable_parameters()
+        total = [torch.zeros_like(p) for p in params]
+        self.model.eval()  # no dropout noise in the importance
+        n = self.extra["importance_batches"]
+        for _ in range(n):
+            batch = self.sample()
+            self.model.zero_grad(set_to_none=True)
+            objective(self.forward(batch)[0], batch).backward()
+            for acc, p in zip(total, params):
+                if p.grad is not None:
+                    acc += transform(p.grad.detach()) / n
+        self.model.zero_grad(set_to_none=True)
+        return total
+
 
 class EWC(L2):
     name = "ewc"
     defaults = {"coef": 400.0, "importance_batches": 10}
 
     def importance(self):
-        params = self.trainable_parameters()
-        fisher = [torch.zeros_like(p) for p in params]
-        self.model.eval()  # no dropout noise in the importance
-        n = self.extra["importance_batches"]
-        for _ in range(n):
-            batch = self.sample()
-            self.model.zero_grad(set_to_none=True)
-            dt_loss(self.forward(batch)[0], batch).backward()
-            for f, p in zip(fisher, params):
-                if p.grad is not None:
-                    f += p.grad.detach() ** 2 / n
-        self.model.zero_grad(set_to_none=True)
-        return fisher
+        return self._accumulate(dt_loss, lambda g: g**2)  # diagonal empirical Fisher
 
 
 class MAS(L2):
@@ -72,17 +76,7 @@ class MAS(L2):
     defaults = {"coef": 400.0, "importance_batches": 10}
 
     def importance(self):
-        params = self.trainable_parameters()
-        omega = [torch.zeros_like(p) for p in params]
-        self.model.eval()
-        n = self.extra["importance_batches"]
-        for _ in range(n):
-            batch = self.sample()
-            self.model.zero_grad(set_to_none=True)
-            pred = self.forward(batch)[0]
-            ((pred**2).sum(-1) * batch.mask).sum().div(batch.mask.sum()).backward()
-            for o, p in zip(omega, params):
-                if p.grad is not None:
-                    o += p.grad.detach().abs() / n
-        self.model.zero_grad(set_to_none=True)
-        return omega
+        def output_norm(pred, batch):
+            return ((pred.float() ** 2).sum(-1) * batch.mask).sum() / batch.mask.sum()
+
+        return self._accumulate(output_norm, torch.abs)

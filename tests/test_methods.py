@@ -1,0 +1,100 @@
+"""Unit checks of the baselines' mechanics on a real smoke dataset."""
+
+import pytest
+import torch
+
+from llit_bench.data import SequenceDims, StateNormalizer, load_task_data
+from llit_bench.methods import TrainConfig, method_class
+from llit_bench.models import DTConfig
+from llit_bench.tasks import get_task
+
+
+@pytest.fixture
+def setup(smoke_datasets, monkeypatch):
+    root, _ = smoke_datasets
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    datas = [
+        load_task_data(get_task(t), f"llit/metaworld/{t.split('/')[1]}/expert-v0")
+        for t in ("metaworld/faucet-close-v3", "metaworld/window-close-v3")
+    ]
+    dims = SequenceDims(obs_dim=39, act_dim=4, max_timestep=200)
+    norm = StateNormalizer.fit(datas[0].observations, 39)
+
+    def make(name, dropout=0.1, **extra):
+        model = DTConfig(39, 4, n_layer=1, max_timestep=200, dropout=dropout)
+        return method_class(name)(TrainConfig(batch_size=8, amp="off", extra=extra), model, dims, norm, seed=0, n_tasks=2)
+
+    return datas, make
+
+
+@pytest.mark.parametrize("name", ["l2", "ewc", "mas"])
+def test_regularisers_anchor_and_penalise(name, setup):
+    datas, make = setup
+    m = make(name)
+    m.begin_task(0, datas[0], 4)
+    for _ in range(4):
+        m.train_step()
+    m.end_task(0, datas[0])
+    assert all((o >= 0).all() for o in m.omega) and sum(o.sum() for o in m.omega) > 0
+    assert m.penalty(None, None).item() == 0.0  # at the anchor
+    with torch.no_grad():
+        for p in m.trainable_parameters():
+            p.add_(0.01)
+    assert m.penalty(None, None).item() > 0
+
+
+def test_packnet_prunes_an_equal_share_and_freezes_it(setup):
+    datas, make = setup
+    m = make("packnet")
+    m.begin_task(0, datas[0], 10)
+    for _ in range(10):
+        m.train_step()
+    m.end_task(0, datas[0])
+    owned = sum((o == 1).sum().item() for o in m.owner)
+    total = sum(o.numel() for o in m.owner)
+    assert owned == pytest.approx(total / 2, rel=0.01)  # 2 tasks: task 0 keeps half of the free weights
+    kept = [p.detach().clone() for p in m.matrices]
+    m.begin_task(1, datas[1], 10)
+    for _ in range(10):
+        m.train_step()
+    for p, o, k in zip(m.matrices, m.owner, kept):
+        assert torch.equal(p[o == 1], k[o == 1])  # task 0's weights never move
+    assert any(not torch.equal(p[o != 1], k[o != 1]) for p, o, k in zip(m.matrices, m.owner, kept))
+    assert all(not p.requires_grad for p in m.model.parameters() if p.dim() < 2)  # biases, LayerNorms frozen after task 0
+
+
+def test_agem_projects_conflicting_gradients(setup):
+    from llit_bench.models.dt import dt_loss
+
+    datas, make = setup
+    m = make("agem", dropout=0.0, memory_windows_per_task=16)
+    m.begin_task(0, datas[0], 4)
+    for _ in range(4):
+        m.train_step()
+    m.end_task(0, datas[0])
+    assert len(m.memory) == 1 and len(m.memory[0][1]) == 16
+    m.begin_task(1, datas[1], 4)
+    mem = m.memory_batch()
+    m.memory_batch = lambda: mem  # one fixed reference batch, so g_ref can be recomputed exactly
+
+    def grads(batch):
+        m.optimizer.zero_grad()
+        dt_loss(m.forward(batch)[0], batch).backward()
+        return [p.grad.clone() for p in m.trainable_parameters()]
+
+    g_ref = grads(mem)
+    gen = torch.Generator().manual_seed(0)
+    for p, r in zip(m.trainable_parameters(), g_ref):  # a gradient that raises the memory loss
+        p.grad = -r + 0.1 * r.abs().mean() * torch.randn(r.shape, generator=gen)
+    before = [p.grad.clone() for p in m.trainable_parameters()]
+    assert sum((a * b).sum() for a, b in zip(before, g_ref)) < 0
+    m.before_step()
+    projected = [p.grad for p in m.trainable_parameters()]
+    dot = sum((a * b).sum() for a, b in zip(projected, g_ref)).item()
+    scale = sum((b * b).sum() for b in g_ref).item()
+    assert abs(dot) < 1e-4 * scale  # projected onto the plane orthogonal to g_ref
+    # a gradient that agrees with the memory is left alone
+    for p, r in zip(m.trainable_parameters(), g_ref):
+        p.grad = r.clone()
+    m.before_step()
+    assert all(torch.allclose(p.grad, r) for p, r in zip(m.trainable_parameters(), g_ref))
