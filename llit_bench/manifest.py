@@ -30,7 +30,7 @@ def dataset_entry(dataset_id: str, root: str | os.PathLike | None = None) -> dic
         "quality": llit.get("quality", {}).get("quality"),
         "episodes": meta["total_episodes"],
         "steps": meta["total_steps"],
-        "size_bytes": sum(f.stat().st_size for f in data.iterdir() if f.is_file()),
+        "size_bytes": (data / "main_data.hdf5").stat().st_size,  # not metadata.json: its command line varies
         "sha256": sha256_file(data / "main_data.hdf5"),
         "seed": llit.get("seed"),
         "horizon": llit.get("horizon"),
