@@ -62,7 +62,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 
 def _cmd_datasets(args: argparse.Namespace) -> int:
-    from .manifest import read_manifest, verify_manifest
+    from .manifest import read_manifest, verify_dataset
 
     paths = [Path(p) for p in args.manifests] or sorted(Path(args.manifest_dir).glob("*.json"))
     paths = [p for p in paths if p.name != "expert_success.json"]
@@ -78,12 +78,13 @@ def _cmd_datasets(args: argparse.Namespace) -> int:
     problems = []
     for p in paths:
         try:
-            found = verify_manifest(p, args.root)
+            entries = read_manifest(p)["datasets"]
         except (OSError, ValueError) as e:
-            found = [f"{p}: unreadable manifest ({e})"]
+            problems.append(f"{p}: unreadable manifest ({e})")
+            continue
+        found = [line for e in entries if (line := verify_dataset(e, args.root))]
         problems += found
-        n = len(read_manifest(p)["datasets"]) if not found or "unreadable manifest" not in found[0] else 0
-        print(f"{p}: {n - len(found)}/{n} datasets ok")
+        print(f"{p}: {len(entries) - len(found)}/{len(entries)} datasets ok")
     for line in problems:
         print(line, file=sys.stderr)
     return 1 if problems else 0

@@ -47,6 +47,19 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
     return manifest
 
 
+def manifest_hashes(manifest_dir: str | os.PathLike) -> dict[str, str]:
+    """dataset id -> sha256 over every readable manifest in a folder (the first one listing an id wins)."""
+    out: dict[str, str] = {}
+    for path in sorted(Path(manifest_dir).glob("*.json")):
+        try:
+            entries = read_manifest(path)["datasets"]
+        except (OSError, ValueError):
+            continue  # not a manifest (e.g. expert_success.json)
+        for e in entries:
+            out.setdefault(e["id"], e["sha256"])
+    return out
+
+
 def update_manifest(path: str | os.PathLike, name: str, entries: list[dict[str, Any]]) -> None:
     """Insert or replace entries (by id) in a manifest; written atomically, sorted for clean diffs."""
     path = Path(path)

@@ -2,7 +2,7 @@ import minari
 import numpy as np
 
 from llit_bench.data import SequenceDims, StateNormalizer, load_task_data, sample_windows
-from llit_bench.data.windows import make_batch
+from llit_bench.data.windows import windows_at
 from llit_bench.tasks import get_task
 
 
@@ -40,8 +40,7 @@ def test_windows_stay_inside_their_episode_and_pad_on_the_right(smoke_datasets, 
     assert (b.states.numpy()[~m] == 0).all()
     # a window that starts 5 steps before its episode's end has exactly 5 real steps
     end = data.starts[0] + data.lengths[0]
-    idx = np.arange(end - 5, end - 5 + 20)[None]
-    one = make_batch(data, np.where(idx < end, idx, end - 5), idx < end, dims, norm)
+    one = windows_at(data, np.array([end - 5]), 20, dims, norm)
     assert int(one.mask.sum()) == 5
 
 

@@ -49,20 +49,26 @@ def test_same_seed_same_matrix_and_resume_matches_uninterrupted(smoke_datasets, 
     assert resumed["success_matrix"] == a["success_matrix"] and resumed["returns_matrix"] == a["returns_matrix"]
 
 
-def test_bad_input(smoke_datasets, tmp_path):
-    root, manifest = smoke_datasets
-    base = [
+def _run_args(out, manifest_dir, *extra: str) -> list[str]:
+    """`llit-bench run` on smoke/smoke; later flags in `extra` override these (argparse keeps the last)."""
+    return [
         "run",
         "--sequence",
         "smoke",
         "--protocol",
         "smoke",
         "--out",
-        str(tmp_path / "runs"),
+        str(out),
         "--manifest-dir",
-        str(manifest.parent),
+        str(manifest_dir),
         "--no-progress",
+        *extra,
     ]
+
+
+def test_bad_input(smoke_datasets, tmp_path):
+    root, manifest = smoke_datasets
+    base = _run_args(tmp_path / "runs", manifest.parent)
     cases = [
         (["--method", "sgd"], "unknown method 'sgd'; valid: finetune, l2, ewc"),
         (["--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'; valid: full, lite, smoke, standard"),
@@ -81,20 +87,7 @@ def test_dataset_hash_mismatch_is_refused_unless_allowed(smoke_datasets, tmp_pat
     m["datasets"][0]["sha256"] = "0" * 64
     (tmp_path / "man").mkdir()
     (tmp_path / "man" / "smoke.json").write_text(json.dumps(m))
-    args = [
-        "run",
-        "--method",
-        "finetune",
-        "--sequence",
-        "smoke",
-        "--protocol",
-        "smoke",
-        "--out",
-        str(tmp_path / "runs"),
-        "--manifest-dir",
-        str(tmp_path / "man"),
-        "--no-progress",
-    ]
+    args = _run_args(tmp_path / "runs", tmp_path / "man", "--method", "finetune")
     res = run_cli(args, root)
     assert res.returncode == 2 and "differs from the manifest" in res.stderr and "--allow-dataset-mismatch" in res.stderr
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").rglob("result.json"))
@@ -110,23 +103,7 @@ def test_corrupt_checkpoint_is_named(smoke_datasets, tmp_path):
     ckpt = cfg.run_dir() / "checkpoint.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:100])
     root, manifest = smoke_datasets
-    res = run_cli(
-        [
-            "run",
-            "--method",
-            "finetune",
-            "--sequence",
-            "smoke",
-            "--protocol",
-            "smoke",
-            "--out",
-            cfg.out,
-            "--manifest-dir",
-            str(manifest.parent),
-            "--no-progress",
-        ],
-        root,
-    )
+    res = run_cli(_run_args(cfg.out, manifest.parent, "--method", "finetune"), root)
     assert res.returncode == 2 and f"corrupt checkpoint {ckpt}" in res.stderr and "--no-resume" in res.stderr
 
 

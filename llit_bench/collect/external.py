@@ -24,7 +24,7 @@ def register_external(dataset_id: str, root: str | None = None, manifest: str | 
         raise LlitError(f"{dataset_id} stores no environment spec, so no task card can be matched")
     card = card_for_env_id(spec.id)
     if card is None:
-        envs = sorted({c for c in list_tasks()})
+        envs = list_tasks()
         raise LlitError(
             f"{dataset_id} was made on {spec.id!r}, which has no llit-bench task card; tasks with cards: {', '.join(envs[:8])}, …"
         )

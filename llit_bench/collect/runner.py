@@ -7,6 +7,7 @@ command loads those and collects only the rest. A dataset appears under its id o
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import shutil
@@ -177,8 +178,6 @@ def plan_jobs(cfg: CollectConfig) -> tuple[list[TaskJob], list[str]]:
 
 
 def _existing_message(did: str, cfg: CollectConfig) -> str:
-    import json
-
     meta = json.loads((dataset_path(did, cfg.root) / "data" / "metadata.json").read_text())
     llit = meta.get("llit", {})
     differs = llit.get("seed") != cfg.seed or meta.get("total_episodes") != cfg.episodes
@@ -249,7 +248,6 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
     bar = tqdm(total=total_eps, unit="ep", desc=f"collect {cfg.quality}", disable=not cfg.progress or not todo, file=sys.stderr)
     t0 = time.perf_counter()
     steps = 0
-    starts = {id(j): t0 for j in jobs}
 
     def chunk_done(job: TaskJob, c: int, n_eps: int, n_steps: int, spaces: tuple) -> None:
         nonlocal steps
@@ -259,7 +257,7 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
         bar.update(n_eps)
         bar.set_postfix(sps=f"{steps / max(time.perf_counter() - t0, 1e-9):.0f}", task=job.card.name)
         if len(job.done) == len(job.chunks):
-            summary = finish_job(job, cfg, time.perf_counter() - starts[id(job)])
+            summary = finish_job(job, cfg, time.perf_counter() - t0)
             written.append(summary)
             msg = f"wrote {summary['id']}: {summary['episodes']} episodes, success {summary['success_rate']:.2f}, mean return {summary['return_mean']:.1f}"
             bar.write(msg, file=sys.stderr) if cfg.progress else cfg.log(msg)
@@ -303,11 +301,8 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
     if cfg.manifest:
         from ..manifest import dataset_entry, update_manifest
 
-        ids = [
-            dataset_id(get_task(t), cfg.quality)
-            for t in dict.fromkeys(cfg.tasks)
-            if dataset_exists(dataset_id(get_task(t), cfg.quality), cfg.root)
-        ]
+        ids = dict.fromkeys(dataset_id(get_task(t), cfg.quality) for t in cfg.tasks)
+        ids = [i for i in ids if dataset_exists(i, cfg.root)]
         update_manifest(cfg.manifest, Path(cfg.manifest).stem, [dataset_entry(i, cfg.root) for i in ids])
     return written
 

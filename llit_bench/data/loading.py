@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -112,11 +111,3 @@ def load_task_data(card: TaskCard, dataset_id: str, root: str | None = None, exp
         episode_success=np.asarray(succ),
         discrete=discrete,
     )
-
-
-def manifest_hashes(manifest: str | Path) -> dict[str, str]:
-    """dataset id -> sha256 from a manifest file (empty if it does not exist)."""
-    path = Path(manifest)
-    if not path.exists():
-        return {}
-    return {e["id"]: e["sha256"] for e in json.loads(path.read_text())["datasets"]}

@@ -81,7 +81,11 @@ class Batch:
 
 def sample_windows(data: TaskData, batch_size: int, K: int, dims: SequenceDims, norm: StateNormalizer, rng: np.random.Generator) -> Batch:
     """B windows with starts uniform over the task's steps (longer episodes give more windows)."""
-    start = rng.integers(0, len(data), size=batch_size)  # (B,)
+    return windows_at(data, rng.integers(0, len(data), size=batch_size), K, dims, norm)
+
+
+def windows_at(data: TaskData, start: np.ndarray, K: int, dims: SequenceDims, norm: StateNormalizer) -> Batch:
+    """The K-step windows that begin at the given steps (B,), cut at each one's episode end."""
     end = data.starts[data.episode_of[start]] + data.lengths[data.episode_of[start]]  # (B,) episode ends
     idx = start[:, None] + np.arange(K)[None, :]  # (B, K)
     mask = idx < end[:, None]

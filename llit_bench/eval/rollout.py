@@ -125,9 +125,11 @@ def evaluate(pool: EnvPool, policy: Policy, dims, norm, K: int, target_return: f
     rtg = torch.zeros(N, H, 1)
     timesteps = torch.zeros(N, H, dtype=torch.long)
     act_mask = torch.zeros(N, A)
-    discrete = torch.tensor([c.discrete_actions for c in cards])
-    for i, c in enumerate(cards):
-        act_mask[i, : len(c.action_descriptions["space"])] = 1
+    is_discrete = [c.discrete_actions for c in cards]
+    discrete = torch.tensor(is_discrete)
+    act_dims = [len(c.action_descriptions["space"]) for c in cards]
+    for i, d in enumerate(act_dims):
+        act_mask[i, :d] = 1
     scale = np.array([c.reward_scale for c in cards], dtype=np.float32)
     task_index = torch.tensor([e.task_index for e in eps])
     horizon = np.array([e.horizon for e in eps])
@@ -158,13 +160,10 @@ def evaluate(pool: EnvPool, policy: Policy, dims, norm, K: int, target_return: f
                 task_index,
             )
         actions[:, t] = a
-        env_actions = a.numpy()
-        env_actions = np.where(discrete.numpy()[:, None], env_actions.argmax(-1)[:, None], env_actions)
+        a_np = a.float().numpy()
         act_list = np.empty(N, dtype=object)
-        for i, c in enumerate(cards):
-            act_list[i] = (
-                int(env_actions[i, 0]) if c.discrete_actions else env_actions[i, : len(c.action_descriptions["space"])].astype(np.float32)
-            )
+        for i in range(N):  # discrete: the one-hot's index; continuous: the task's own dims
+            act_list[i] = int(a_np[i].argmax()) if is_discrete[i] else a_np[i, : act_dims[i]]
         out = pool.step(act_list, active)
         rows = []
         for i, o in enumerate(out):

@@ -5,6 +5,8 @@ Gains were chosen by a small grid search on seeds 1000-1009; tests check them on
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 
@@ -55,16 +57,10 @@ class LunarLanderExpert(_Stateless):
     """gymnasium's `lunar_lander.heuristic` for the discrete lander."""
 
     def __init__(self, continuous: bool = False):
-        self.continuous = continuous
-
-    def __call__(self, obs):
         from gymnasium.envs.box2d.lunar_lander import heuristic
 
-        return heuristic(self._shim, obs)
+        self._heuristic = heuristic
+        self._env = SimpleNamespace(unwrapped=SimpleNamespace(continuous=continuous))  # all heuristic() reads
 
-    @property
-    def _shim(self):
-        # heuristic() only reads `env.unwrapped.continuous`
-        from types import SimpleNamespace
-
-        return SimpleNamespace(unwrapped=SimpleNamespace(continuous=self.continuous))
+    def __call__(self, obs):
+        return self._heuristic(self._env, obs)

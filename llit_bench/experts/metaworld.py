@@ -25,21 +25,24 @@ class ScriptedPolicy:
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
 
-class _PatchedPolicy(ScriptedPolicy):
+class _PatchedPolicy:
     """A scripted policy with one of its steps replaced; `_desired_pos(obs) -> xyz`, `_grab(obs) -> effort`."""
 
     gain = 10.0
 
-    def __init__(self, task_name: str):  # noqa: D107 - the task is fixed by the subclass
-        self._policy = None
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
+    def __init__(self, task_name: str):  # the task is fixed by the subclass; the card passes its name
         from metaworld.policies.policy import move
 
+        self._move = move
+
+    def reset(self) -> None:
+        pass  # stateless, like the policies they patch
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
         action = np.zeros(4, dtype=np.float32)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            action[:3] = move(obs[:3], to_xyz=self._desired_pos(obs), p=self.gain)
+            action[:3] = self._move(obs[:3], to_xyz=self._desired_pos(obs), p=self.gain)
         action[3] = self._grab(obs)
         return np.clip(action, -1.0, 1.0)
 

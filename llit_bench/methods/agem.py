@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..data.windows import make_batch
+from ..data.windows import concat_batches, windows_at
 from ..models.dt import dt_loss
 from .base import Method
 
@@ -35,12 +35,7 @@ class AGEM(Method):
         for m in np.unique(which):
             data, starts = self.memory[m]
             s = starts[self.rng.integers(0, len(starts), size=int((which == m).sum()))]
-            end = data.starts[data.episode_of[s]] + data.lengths[data.episode_of[s]]
-            idx = s[:, None] + np.arange(K)[None]
-            mask = idx < end[:, None]
-            batches.append(make_batch(data, np.where(mask, idx, s[:, None]), mask, self.dims, self.norm))
-        from ..data.windows import concat_batches
-
+            batches.append(windows_at(data, s, K, self.dims, self.norm))
         return concat_batches(batches)
 
     def before_step(self):

@@ -22,9 +22,6 @@ class L2(Method):
     name = "l2"
     defaults = {"coef": 4000.0, "importance_batches": 10}
 
-    def begin_task(self, task, data, steps):
-        super().begin_task(task, data, steps)
-
     def end_task(self, task, data):
         omega = self.importance()
         self.anchor = [p.detach().clone() for p in self.trainable_parameters()]

@@ -19,6 +19,7 @@ from ..data.loading import load_task_data, locate_dataset
 from ..data.windows import SequenceDims, StateNormalizer
 from ..errors import LlitError
 from ..eval import EnvPool, evaluate, evaluation_episodes
+from ..manifest import manifest_hashes
 from ..methods import TrainConfig, method_class
 from ..models.dt import DTConfig
 from ..provenance import atomic_write_text, command_line, git_revision, hardware, package_versions
@@ -64,17 +65,6 @@ class RunConfig:
         return Path(self.out) / self.sequence / self.protocol / self.method / f"seed{self.seed}"
 
 
-def _manifest_hashes(manifest_dir: str) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for path in sorted(Path(manifest_dir).glob("*.json")):
-        try:
-            for e in json.loads(path.read_text()).get("datasets", []):
-                out.setdefault(e["id"], e["sha256"])
-        except (ValueError, KeyError, AttributeError):
-            continue
-    return out
-
-
 def _save_checkpoint(path: Path, state: dict) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     torch.save(state, tmp)
@@ -101,7 +91,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
 
     # data: every dataset once, checked against the manifests
     t0 = time.perf_counter()
-    hashes = _manifest_hashes(cfg.manifest_dir)
+    hashes = manifest_hashes(cfg.manifest_dir)
     by_id: dict[str, Any] = {}
     datas = []
     for card in cards:
