@@ -15,6 +15,7 @@ METHODS: dict[str, str] = {
     "agem": "llit_bench.methods.agem:AGEM",
     "packnet": "llit_bench.methods.packnet:PackNet",
     "multitask": "llit_bench.methods.multitask:Multitask",
+    "l2m": "llit_bench.methods.l2m:L2M",
 }
 
 

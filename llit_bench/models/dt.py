@@ -5,6 +5,12 @@ Blocks are pre-LayerNorm with causal `scaled_dot_product_attention`. Each block 
 hooks (IA)^3-style, as in L2M: keys and values are scaled by l_k, l_v (d) and the MLP's
 post-activation features by l_ff (4d). They are identity unless a `Modulation` is passed.
 Position is carried only by the learned timestep embedding (kzl/decision-transformer, L2M).
+
+Speed on CPU (see BENCHMARKS.md): at this size (T = 60 tokens, head dim 128) the explicit
+q·kᵀ → softmax → ·v attention is faster than SDPA's CPU flash kernel, forward and backward, and
+dropout masks come from 16-bit lanes of 64-bit random words (`Dropout16`), 4 masks per draw of
+the CPU generator instead of one `bernoulli_` draw per element, which was 30 % of a train step.
+`DTConfig.attention = "sdpa"` keeps the fused kernel for devices where it wins (GPUs).
 """
 
 from __future__ import annotations
@@ -37,7 +43,11 @@ class DTConfig:
     max_timestep: int = 1000
     """size of the timestep embedding table"""
     dropout: float = 0.1
-    """dropout on embeddings, attention output and MLP"""
+    """dropout on embeddings, attention weights, attention output and MLP (GPT-2's three pdrops)"""
+    activation: str = "relu"
+    """MLP activation: relu (kzl/decision-transformer and transformers' DecisionTransformerModel) or gelu (L2M, GPT-2)"""
+    attention: str = "explicit"
+    """explicit (q·kᵀ, causal mask, softmax; fastest on CPU at DT sizes) or sdpa (fused kernel, for GPUs)"""
 
 
 @dataclass
@@ -49,13 +59,38 @@ class Modulation:
     l_ff: torch.Tensor
 
 
+class Dropout16(nn.Module):
+    """Inverted dropout whose keep mask compares 16-bit lanes of 64-bit random words with a threshold.
+
+    Drop probability is round(p·65536)/65536 (0.10001 for p = 0.1); with `torch.manual_seed`
+    the masks are reproducible like `nn.Dropout`'s.
+    """
+
+    def __init__(self, p: float):
+        super().__init__()
+        self.p = p
+        self.threshold = -32768 + round(p * 65536)  # keep where the signed lane ≥ threshold
+        self.scale = 1.0 / (1.0 - p) if p < 1 else 0.0
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0:
+            return x
+        n = x.numel()
+        words = torch.randint(-(2**63), 2**63 - 1, ((n + 3) // 4,), dtype=torch.int64, device=x.device)
+        keep = words.view(torch.int16)[:n].view(x.shape) >= self.threshold
+        return x * (keep.to(x.dtype) * self.scale)
+
+
 class CausalSelfAttention(nn.Module):
     def __init__(self, cfg: DTConfig):
         super().__init__()
         self.c_attn = nn.Linear(cfg.n_embd, 3 * cfg.n_embd)
         self.c_proj = nn.Linear(cfg.n_embd, cfg.n_embd)
-        self.resid_dropout = nn.Dropout(cfg.dropout)
-        self.n_head, self.dropout = cfg.n_head, cfg.dropout
+        self.attn_dropout = Dropout16(cfg.dropout)
+        self.resid_dropout = Dropout16(cfg.dropout)
+        self.n_head, self.dropout, self.explicit = cfg.n_head, cfg.dropout, cfg.attention == "explicit"
+        causal = torch.tril(torch.ones(cfg.context * 3, cfg.context * 3, dtype=torch.bool))
+        self.register_buffer("causal", causal, persistent=False)
 
     def forward(self, x: torch.Tensor, l_k: torch.Tensor | None = None, l_v: torch.Tensor | None = None) -> torch.Tensor:
         B, T, C = x.shape
@@ -65,7 +100,12 @@ class CausalSelfAttention(nn.Module):
             v = v * l_v[:, None, :]
         hs = C // self.n_head
         q, k, v = (t.view(B, T, self.n_head, hs).transpose(1, 2) for t in (q, k, v))  # (B, nh, T, hs)
-        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
+        if self.explicit:
+            att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(hs))  # (B, nh, T, T)
+            att = att.masked_fill(~self.causal[:T, :T], float("-inf")).softmax(dim=-1)
+            y = self.attn_dropout(att) @ v  # (B, nh, T, hs)
+        else:
+            y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
         y = y.transpose(1, 2).contiguous().view(B, T, C)
         return self.resid_dropout(self.c_proj(y))
 
@@ -75,10 +115,11 @@ class MLP(nn.Module):
         super().__init__()
         self.c_fc = nn.Linear(cfg.n_embd, 4 * cfg.n_embd)
         self.c_proj = nn.Linear(4 * cfg.n_embd, cfg.n_embd)
-        self.dropout = nn.Dropout(cfg.dropout)
+        self.dropout = Dropout16(cfg.dropout)
+        self.act = {"relu": F.relu, "gelu": F.gelu}[cfg.activation]
 
     def forward(self, x: torch.Tensor, l_ff: torch.Tensor | None = None) -> torch.Tensor:
-        h = F.gelu(self.c_fc(x))  # (B, T, 4C)
+        h = self.act(self.c_fc(x))  # (B, T, 4C)
         if l_ff is not None:  # post-activation, as L2M's `ia3_lff_pre=False`
             h = h * l_ff[:, None, :]
         return self.dropout(self.c_proj(h))
@@ -92,8 +133,10 @@ class Block(nn.Module):
         self.ln_2 = nn.LayerNorm(cfg.n_embd)
         self.mlp = MLP(cfg)
 
-    def forward(self, x, l_k=None, l_v=None, l_ff=None):
+    def forward(self, x, l_k=None, l_v=None, l_ff=None, rows: slice | None = None):
         x = x + self.attn(self.ln_1(x), l_k, l_v)
+        if rows is not None:  # the last block's MLP runs only on the tokens whose outputs are read
+            x = x[:, rows]
         return x + self.mlp(self.ln_2(x), l_ff)
 
 
@@ -107,7 +150,7 @@ class DecisionTransformer(nn.Module):
         self.embed_state = nn.Linear(cfg.state_dim, d)
         self.embed_action = nn.Linear(cfg.act_dim, d)
         self.embed_ln = nn.LayerNorm(d)
-        self.drop = nn.Dropout(cfg.dropout)
+        self.drop = Dropout16(cfg.dropout)
         self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.n_layer)])
         self.ln_f = nn.LayerNorm(d)
         self.predict_action = nn.Linear(d, cfg.act_dim)
@@ -137,13 +180,14 @@ class DecisionTransformer(nn.Module):
         x = self.embed(states, actions, rtg, timesteps) if tokens is None else tokens
         state_tokens = x[:, 1::3]  # after embedding + timestep + embed_ln, before the transformer (L2M)
         x = self.drop(x)
+        last = len(self.blocks) - 1
         for i, block in enumerate(self.blocks):
+            rows = slice(1, None, 3) if i == last else None  # only s_t's outputs feed the head
             if modulation is None:
-                x = block(x)
+                x = block(x, rows=rows)
             else:
-                x = block(x, modulation.l_k[i], modulation.l_v[i], modulation.l_ff[i])
-        x = self.ln_f(x).reshape(B, K, 3, -1)
-        return self.predict_action(x[:, :, 1]), state_tokens  # a_t from s_t's output
+                x = block(x, modulation.l_k[i], modulation.l_v[i], modulation.l_ff[i], rows=rows)
+        return self.predict_action(self.ln_f(x)), state_tokens  # (B, K, A): a_t from s_t's output
 
 
 def dt_loss(pred: torch.Tensor, batch) -> torch.Tensor:
@@ -173,12 +217,13 @@ def predicted_actions(pred: torch.Tensor, act_mask: torch.Tensor, discrete: torc
     return torch.where(discrete[:, None], onehot, cont)
 
 
-def configure_optimizer(params, lr: float, weight_decay: float, betas=(0.9, 0.999)) -> torch.optim.AdamW:
-    """AdamW with decay only on matrices (nanoGPT); fused kernel where this torch build has one, CPU included."""
+def configure_optimizer(params, lr: float, weight_decay: float, betas=(0.9, 0.999), no_decay=()) -> torch.optim.AdamW:
+    """AdamW with decay only on matrices (nanoGPT), never on `no_decay`; fused kernel where this torch build has one."""
     params = [p for p in params if p.requires_grad]
+    exempt = {id(p) for p in no_decay}
     groups = [
-        {"params": [p for p in params if p.dim() >= 2], "weight_decay": weight_decay},
-        {"params": [p for p in params if p.dim() < 2], "weight_decay": 0.0},
+        {"params": [p for p in params if p.dim() >= 2 and id(p) not in exempt], "weight_decay": weight_decay},
+        {"params": [p for p in params if p.dim() < 2 or id(p) in exempt], "weight_decay": 0.0},
     ]
     kwargs = {}
     if "fused" in inspect.signature(torch.optim.AdamW).parameters:

@@ -37,9 +37,11 @@ SEQUENCE_DOCS = {
     "classic": "classic control and Box2D tasks",
     "mujoco": "MuJoCo tasks with analytic experts",
     "mixed-<n>-s<seed>": "n tasks drawn evenly across domains with a fixed seed, e.g. mixed-6-s0",
+    "single-<task>": "one task alone, by its name without the domain, e.g. single-hammer-v3 (single-task reference runs)",
 }
 
 _MIXED = re.compile(r"^mixed-(\d+)-s(\d+)$")
+_SINGLE = re.compile(r"^single-(.+)$")
 MIXED_DOMAINS = ("metaworld", "classic", "box2d", "mujoco")
 
 
@@ -70,4 +72,13 @@ def get_sequence(name: str) -> tuple[str, ...]:
         return SEQUENCES[name]
     if m := _MIXED.match(name):
         return mixed_sequence(int(m.group(1)), int(m.group(2)))
-    raise LlitError(f"unknown sequence {name!r}; valid: {', '.join(SEQUENCES)}, mixed-<n>-s<seed> (e.g. mixed-6-s0)")
+    if m := _SINGLE.match(name):
+        ids = [t for t in list_tasks() if t.split("/", 1)[1] == m.group(1)]
+        if not ids:
+            raise LlitError(
+                f"{name}: no task named {m.group(1)!r}; see `llit-bench tasks` (use the name after the domain, e.g. single-hammer-v3)"
+            )
+        return (ids[0],)
+    raise LlitError(
+        f"unknown sequence {name!r}; valid: {', '.join(SEQUENCES)}, mixed-<n>-s<seed> (e.g. mixed-6-s0), single-<task> (e.g. single-hammer-v3)"
+    )

@@ -1,0 +1,152 @@
+"""L2M (Schmied et al. 2023): a frozen Decision Transformer modulated by a pool of (IA)^3 vectors.
+
+The pool's mechanics are in `llit_bench/models/pool.py`. What trains when:
+- backbone = "first-task" (default): on the first task the whole DT trains together with the pool
+  (there is no other data to pre-train on); from the second task on, only the pool trains.
+- backbone = "pretrain": before the first task the DT trains alone for `pretrain_steps` on
+  `pretrain_sequence` (default mt40, the MT50 tasks outside cw10, as L2M pre-trains on MT40),
+  then only the pool trains, on every task.
+When the backbone is frozen, so are its embeddings and action head (L2M's `freeze()`).
+It knows only the observation window, never the task (no task index).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ..data.windows import concat_batches, sample_windows
+from ..errors import LlitError
+from ..models.dt import configure_optimizer
+from ..models.pool import ModulationPool, state_query
+from .base import Method
+
+
+class L2M(Method):
+    name = "l2m"
+    defaults = {"pool_size": 30, "pull": 0.5, "backbone": "first-task", "pretrain_sequence": "mt40", "pretrain_steps": 5000}
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self.extra["backbone"] not in ("first-task", "pretrain"):
+            raise LlitError(f"l2m: backbone must be first-task or pretrain, not {self.extra['backbone']!r}")
+        cfg = self.model_cfg
+        self.pool = ModulationPool(int(self.extra["pool_size"]), cfg.n_layer, cfg.n_embd, self.query_dim())
+        self.pull_sim = torch.zeros(())
+        self._set_frozen(self.extra["backbone"] == "pretrain")
+        self.optimizer = self._optimizer()
+
+    # -- the query ------------------------------------------------------------------------------
+    def query_dim(self) -> int:
+        return self.model_cfg.n_embd
+
+    def query(self, tokens: torch.Tensor, mask: torch.Tensor | None, task_index: torch.Tensor | None) -> torch.Tensor:
+        return state_query(tokens, mask).detach()  # the embeddings are not shaped by the pull term
+
+    # -- what trains ----------------------------------------------------------------------------
+    def _set_frozen(self, frozen: bool) -> None:
+        self.backbone_frozen = frozen
+        for p in self.model.parameters():
+            p.requires_grad_(not frozen)
+
+    def trainable_parameters(self):
+        pool = list(getattr(self, "pool", torch.nn.Module()).parameters())
+        return pool + ([] if getattr(self, "backbone_frozen", False) else list(self.model.parameters()))
+
+    def _optimizer(self):
+        # modulators start at 1 and keys are directions: no weight decay on the pool
+        return configure_optimizer(
+            self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay, no_decay=self.pool.parameters()
+        )
+
+    def begin_sequence(self, datas):
+        if self.extra["backbone"] == "pretrain":
+            self._pretrain()
+
+    def begin_task(self, task, data, steps):
+        self.task, self.data, self.task_steps, self.steps_in_task = task, data, steps, 0
+        self._set_frozen(self.extra["backbone"] == "pretrain" or task > 0)
+        self.pool.begin_task(task)
+        self.optimizer = self._optimizer()
+
+    # -- forward passes -------------------------------------------------------------------------
+    def train_step(self):
+        self.pool.train()
+        return super().train_step()
+
+    def _modulated(self, states, actions, rtg, timesteps, mask, task_index):
+        tokens = self.model.embed(states, actions, rtg, timesteps)  # (B, 3K, d)
+        idx, sim = self.pool.select(self.query(tokens, mask, task_index))
+        self.last_selection = idx.detach()
+        pred, state_tokens = self.model(states, actions, rtg, timesteps, modulation=self.pool.modulation(idx), tokens=tokens)
+        return pred, state_tokens, sim
+
+    def forward(self, batch):
+        pred, state_tokens, sim = self._modulated(
+            batch.states, batch.actions, batch.rtg, batch.timesteps, batch.mask, self.train_task_index(batch)
+        )
+        self.pull_sim = sim.mean()
+        return pred, state_tokens
+
+    def train_task_index(self, batch) -> torch.Tensor | None:
+        return None
+
+    def penalty(self, batch, tokens):
+        return -float(self.extra["pull"]) * self.pull_sim  # L2P's pull constraint: keys move towards their queries
+
+    def forward_eval(self, states, actions, rtg, timesteps, task_index):
+        self.pool.eval()
+        return self._modulated(states, actions, rtg, timesteps, None, task_index)[0]
+
+    # -- pre-training on tasks outside the sequence ---------------------------------------------
+    def _pretrain(self) -> None:
+        from ..data.loading import load_task_data, locate_dataset
+        from ..tasks import get_sequence, get_task
+
+        cards = [get_task(t) for t in get_sequence(self.extra["pretrain_sequence"])]
+        datas = [load_task_data(c, locate_dataset(c, "expert")) for c in cards]
+        self._set_frozen(False)
+        opt = configure_optimizer(self.model.parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
+        B, n = self.train_cfg.batch_size, len(datas)
+        for step in range(int(self.extra["pretrain_steps"])):
+            lr = self.train_cfg.lr * min(1.0, (step + 1) / max(1, self.train_cfg.warmup_steps))
+            for g in opt.param_groups:
+                g["lr"] = lr
+            pick = self.rng.choice(n, size=B)
+            batch = concat_batches(
+                [
+                    sample_windows(datas[i], int((pick == i).sum()), self.model_cfg.context, self.dims, self.norm, self.rng)
+                    for i in set(pick.tolist())
+                ]
+            )
+            with self.autocast():
+                pred, _ = self.model(batch.states, batch.actions, batch.rtg, batch.timesteps)
+            from ..models.dt import dt_loss
+
+            loss = dt_loss(pred, batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.train_cfg.grad_clip)
+            opt.step()
+        self.pretrained_on = {
+            "sequence": self.extra["pretrain_sequence"],
+            "steps": int(self.extra["pretrain_steps"]),
+            "datasets": {d.dataset_id: d.sha256 for d in datas},
+        }
+        self._set_frozen(True)
+
+    # -- checkpoints and provenance -------------------------------------------------------------
+    def extra_state(self):
+        return {"pool": self.pool.state_dict(), "pretrained_on": getattr(self, "pretrained_on", None)}
+
+    def load_extra_state(self, state):
+        self.pool.load_state_dict(state["pool"])
+        self.pretrained_on = state["pretrained_on"]
+        self._set_frozen(self.extra["backbone"] == "pretrain" or self.task > 0)
+
+    def load_state_dict(self, state, data, task_steps):
+        super().load_state_dict(state, data, task_steps)
+        self.optimizer = self._optimizer()
+        self.optimizer.load_state_dict(state["optimizer"])
+
+    def config(self):
+        return super().config() | {"backbone": self.extra["backbone"], "pretrained_on": getattr(self, "pretrained_on", None)}

@@ -1,0 +1,69 @@
+"""Modulation pool (L2M, Schmied et al. 2023; LLIT Eq. 4-6), as ml-jku/L2M's `L2MIA3` does it.
+
+M keys, initialised U(-1, 1), each owning per-block (IA)^3 vectors l_k, l_v (d) and l_ff (4d),
+initialised to ones (identity). For every sample:
+  query  q = masked mean of the state-token embeddings of its window          (Eq. 4)
+             (LLIT: [q / |q| ; α e_tn / |e_tn|], with e_tn the task-content embedding)
+  score  = cos(q, k_j)                                     at evaluation
+         = (cos(q, k_j) + 1) / 2 · inv_count_j             in training, from the second task on (Eq. 5)
+  select j* = argmax score (top-1 per sample; a batch may mix keys)
+  loss  += -pull · cos(q, k_j*)                            keys learn only through this term (Eq. 6)
+The modulation vectors learn only through the action loss (selection is not differentiable).
+`counts` is the running mean of the normalised histogram of selections, updated on every training
+forward and never reset; at a task switch inv_count = (1 / (counts + 1e-6)) normalised to sum 1.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from .dt import Modulation
+
+
+class ModulationPool(nn.Module):
+    def __init__(self, size: int, n_layer: int, n_embd: int, key_dim: int):
+        super().__init__()
+        self.size = size
+        self.keys = nn.Parameter(torch.empty(size, key_dim).uniform_(-1.0, 1.0))  # (M, q)
+        self.l_k = nn.Parameter(torch.ones(size, n_layer, n_embd))  # (M, L, d)
+        self.l_v = nn.Parameter(torch.ones(size, n_layer, n_embd))  # (M, L, d)
+        self.l_ff = nn.Parameter(torch.ones(size, n_layer, 4 * n_embd))  # (M, L, 4d)
+        self.register_buffer("counts", torch.zeros(size))  # running mean of the normalised bincount
+        self.register_buffer("n_updates", torch.zeros((), dtype=torch.long))
+        self.register_buffer("inv_counts", torch.full((size,), 1.0 / size))
+        self.register_buffer("penalize", torch.zeros((), dtype=torch.bool))
+
+    def begin_task(self, task: int) -> None:
+        """L2M's `set_task_id`: the inverse-count penalty, fixed for the task, only for task > 0."""
+        inv = 1.0 / (self.counts + 1e-6)
+        self.inv_counts.copy_(inv / inv.sum())
+        self.penalize.fill_(task > 0)
+
+    def select(self, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Selected key per sample (B,) and its cosine with the query (B,), differentiable in the keys."""
+        cos = F.normalize(query.float(), dim=-1) @ F.normalize(self.keys, dim=-1).T  # (B, M), fp32
+        score = cos.detach()
+        if self.training and bool(self.penalize):
+            score = (score + 1) / 2 * self.inv_counts
+        idx = score.argmax(dim=-1)  # (B,)
+        if self.training:
+            with torch.no_grad():
+                hist = torch.bincount(idx, minlength=self.size).float() / idx.numel()
+                self.n_updates += 1
+                self.counts += (hist - self.counts) / self.n_updates
+        return idx, cos.gather(1, idx[:, None]).squeeze(1)
+
+    def modulation(self, idx: torch.Tensor) -> Modulation:
+        """The selected keys' vectors, laid out as the DT's hooks take them: (L, B, d|4d)."""
+        return Modulation(self.l_k[idx].transpose(0, 1), self.l_v[idx].transpose(0, 1), self.l_ff[idx].transpose(0, 1))
+
+
+def state_query(tokens: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Masked mean over the window of the state tokens (B, 3K, d) -> (B, d); mask (B, K) of real steps."""
+    s = tokens[:, 1::3].float()  # (B, K, d)
+    if mask is None:
+        return s.mean(dim=1)
+    m = mask[..., None].float()
+    return (s * m).sum(1) / m.sum(1).clamp(min=1.0)
