@@ -143,6 +143,71 @@ def _cmd_methods(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_infer(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .language import task_language
+    from .language.backends import make_backend
+    from .language.grounding import ground
+    from .tasks import get_sequence, get_task, list_tasks
+
+    if args.all:
+        tasks = list_tasks()
+    elif args.sequence:
+        tasks = list(get_sequence(args.sequence))
+    elif args.task:
+        tasks = [get_task(t).id for t in args.task]
+    else:
+        raise LlitError("infer: give --task ID [ID ...], --sequence NAME or --all")
+    levels = ["space", "task"] if args.level == "both" else [args.level]
+    kwargs = {"base_url": args.base_url, "model": args.model, "timeout": args.timeout} if args.backend == "openai" else {}
+    llm = []  # one backend for every task: the local model loads once
+
+    def backend():
+        if not llm:
+            llm.append(make_backend(args.backend, **kwargs))
+        return llm[0]
+
+    from tqdm import tqdm
+
+    todo = [(t, lv) for t in tasks for lv in levels]
+    for task, level in tqdm(todo, desc="infer", disable=len(todo) < 3, file=sys.stderr):
+        try:
+            lang = task_language(
+                task,
+                level,
+                args.backend,
+                cache=Path(args.cache) if args.cache else None,
+                refresh=args.refresh,
+                backend_kwargs=kwargs,
+                generate=False,
+            )
+        except LlitError as e:
+            if "no cached" not in str(e) or "different prompt" in str(e):
+                raise
+            lang = task_language(
+                task,
+                level,
+                args.backend,
+                cache=Path(args.cache) if args.cache else None,
+                refresh=args.refresh,
+                backend_kwargs=kwargs,
+                llm=backend(),
+            )
+        if len(todo) >= 3 and not args.show:
+            continue
+        print(f"# {task} ({level} descriptions, {lang.provenance['content'].get('backend')}: {lang.provenance['content'].get('model')})")
+        print(f"content: {lang.content}")
+        print("tips:")
+        print("  " + lang.tips.replace("\n", "\n  "))
+        if not args.no_grounding:
+            g = ground(get_task(task), level, lang.tips)
+            print("grounding (dimension: bound tip, cosine):")
+            for i, (text, sim) in enumerate(zip(g.texts, g.similarity)):
+                print(f"  {i:2d} {text}  [{sim:.2f}]")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="llit-bench", description="Offline continual-RL datasets and benchmark for LLIT.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -193,6 +258,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a method coefficient (JSON value)")
     p.add_argument("--max-steps", type=int, help=argparse.SUPPRESS)
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("infer", help="task content and tips from the LLM (cached), and their grounding")
+    p.add_argument("--task", nargs="+", help="task ids")
+    p.add_argument("--sequence", help="every task of a sequence")
+    p.add_argument("--all", action="store_true", help="every registered task")
+    p.add_argument("--level", default="task", choices=["space", "task", "both"], help="description level (default task)")
+    p.add_argument(
+        "--backend", default="local", choices=["local", "openai"], help="local: the embedded SmolLM2-135M; openai: a compatible server"
+    )
+    p.add_argument("--base-url", help="openai backend: server URL, e.g. http://localhost:11434/v1 (or LLIT_OPENAI_BASE_URL)")
+    p.add_argument("--model", help="openai backend: model name (or LLIT_OPENAI_MODEL); key from LLIT_OPENAI_API_KEY")
+    p.add_argument("--timeout", type=float, default=60.0, help="openai backend: seconds per request")
+    p.add_argument("--cache", help="read and write this cache file only (default: shipped cache, then the user cache)")
+    p.add_argument("--refresh", action="store_true", help="ask the LLM again even if the cache has an answer")
+    p.add_argument("--no-grounding", action="store_true", help="do not print the grounding")
+    p.add_argument("--show", action="store_true", help="print every task even when there are many")
+    p.set_defaults(func=_cmd_infer)
 
     p = sub.add_parser("methods", help="list methods")
     p.set_defaults(func=_cmd_methods)

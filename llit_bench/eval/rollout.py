@@ -111,8 +111,17 @@ class EvalResult:
 Policy = Callable[..., torch.Tensor]
 
 
-def evaluate(pool: EnvPool, policy: Policy, dims, norm, K: int, target_return: float, n_tasks: int) -> EvalResult:
-    """Run every episode of the pool once with `policy`; success per task as the cards define it."""
+# shaping(states_t, states_t1, task_index) -> (N,) extra decrement of the scaled return-to-go
+Shaping = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def evaluate(
+    pool: EnvPool, policy: Policy, dims, norm, K: int, target_return: float, n_tasks: int, shaping: Shaping | None = None
+) -> EvalResult:
+    """Run every episode of the pool once with `policy`; success per task as the cards define it.
+
+    With `shaping` (a method that trained on shaped returns-to-go, e.g. LLIT's ARM potential), the
+    return-to-go is decremented by the shaped reward r/scale + shaping(s_t, s_t+1), as in training."""
     import time
 
     t0 = time.perf_counter()
@@ -182,6 +191,10 @@ def evaluate(pool: EnvPool, policy: Policy, dims, norm, K: int, target_return: f
                 timesteps[i, t + 1] = t + 1
         if t + 1 < H:
             put_obs(t + 1, obs, rows)
+            if shaping is not None and rows:
+                with torch.no_grad():
+                    delta = shaping(states[rows, t], states[rows, t + 1], task_index[rows])
+                rtg[rows, t + 1, 0] -= delta.float()
         if not active.any():
             break
     for i, c in enumerate(cards):

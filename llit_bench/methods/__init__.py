@@ -16,6 +16,9 @@ METHODS: dict[str, str] = {
     "packnet": "llit_bench.methods.packnet:PackNet",
     "multitask": "llit_bench.methods.multitask:Multitask",
     "l2m": "llit_bench.methods.l2m:L2M",
+    "llit": "llit_bench.methods.llit:LLIT",
+    "llit-no-arm": "llit_bench.methods.llit:LLITNoARM",
+    "llit-no-lang": "llit_bench.methods.llit:LLITNoLang",
 }
 
 

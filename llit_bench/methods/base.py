@@ -54,6 +54,7 @@ class Method:
     name = "finetune"
     task_aware = False
     joint = False  # sees every task's data from the start (multitask)
+    uses_language = False  # receives, with each observation, the text of its task's descriptions (LLIT)
     defaults: dict[str, Any] = {}
 
     def __init__(self, train: TrainConfig, model: DTConfig, dims: SequenceDims, norm: StateNormalizer, seed: int, n_tasks: int = 1):
@@ -80,6 +81,14 @@ class Method:
     def end_task(self, task: int, data: TaskData) -> None:
         pass
 
+    def eval_shaping(self):
+        """A return-to-go shaping for evaluation (see `evaluate`), or None."""
+        return None
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Method-specific measurements for the result file (e.g. LLIT's ARM quality per task)."""
+        return {}
+
     def train_step(self) -> float:
         self.model.train()
         lr = self.train_cfg.lr * min(1.0, (self.steps_in_task + 1) / max(1, self.train_cfg.warmup_steps))
@@ -103,7 +112,7 @@ class Method:
         """Actions (N, A) for the step at window position `pos`; `task_index` only for task-aware methods."""
         self.model.eval()
         with self.autocast():
-            pred = self.forward_eval(states, actions, rtg, timesteps, task_index if self.task_aware else None)
+            pred = self.forward_eval(states, actions, rtg, timesteps, task_index if self.task_aware or self.uses_language else None)
         return predicted_actions(pred[:, pos].float(), act_mask, discrete)
 
     # -- hooks for subclasses ----------------------------------------------------------------

@@ -148,7 +148,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
                     seg = time.perf_counter() - t_seg
                     state["train_seconds"] += seg
                     state["sps"].append({"step": done_steps, "steps_per_s": round(seg_steps / seg, 2)})
-                    res = evaluate(pool, method.act, dims, norm, proto.context, proto.target_return, len(eval_tasks))
+                    res = evaluate(pool, method.act, dims, norm, proto.context, proto.target_return, len(eval_tasks), method.eval_shaping())
                     state["eval_seconds"] += res.seconds
                     state["success"].append([float(res.success[p]) for p in position_of])
                     state["returns"].append([float(res.returns[p]) for p in position_of])
@@ -174,7 +174,14 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     metrics = compute_metrics(success, np.asarray(state["steps"]), delta, proto.threshold, proto.consecutive)
     result = {
         "schema_version": RESULT_SCHEMA_VERSION,
-        "method": {"name": cfg.method, "config": method.config(), "task_aware": cls.task_aware, "joint": cls.joint},
+        "method": {
+            "name": cfg.method,
+            "config": method.config(),
+            "task_aware": cls.task_aware,
+            "joint": cls.joint,
+            "uses_language": cls.uses_language,
+            "diagnostics": method.diagnostics(),
+        },
         "protocol": {"id": proto.id, "version": proto.version, "spec": proto.to_dict()},
         "sequence": {"name": cfg.sequence, "tasks": tasks},
         "datasets": [

@@ -1,0 +1,210 @@
+"""LLIT: the L2M pool, with language in the query and an auxiliary reward model shaping returns.
+
+What LLIT knows beyond the observation window: the text descriptions of the task's observation
+and action dimensions (Des_O, Des_A, at the run's `level`), from which the LLM's task content and
+tips were inferred (`llit_bench/language`). At evaluation it receives the index of the evaluated
+task only to look up that text (`uses_language`); the result marks it. At the `task` level the
+descriptions name the task's objects, so they identify the task; at the `space` level every
+Meta-World task has the same text, so language cannot tell them apart.
+
+- Query (Eq. 4 with language): [q_s / |q_s| ; α e_tn], q_s the L2M state query, e_tn the unit
+  sentence embedding of the task content.
+- ARM (Eq. 3, `llit_bench/models/arm.py`): trained at the start of each task on that task's data
+  (90 % of its episodes; the other 10 % are held out), `arm_steps` steps of MSE on the scaled
+  return-to-go. The task's returns-to-go are then shaped with Φ = R_a:
+  RTG'_t = RTG_t + λ (Φ(s_last) − Φ(s_t)), and evaluation decrements the RTG by the same shaped
+  reward. After each task, the rank correlation of R_a(s_t) with the true RTG_t on the held-out
+  episodes of every task seen so far is recorded.
+Ablations: `llit-no-arm` (λ = 0, no ARM), `llit-no-lang` (state query only, ARM kept).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..models.arm import AuxiliaryRewardModel, spearman
+from ..models.pool import state_query
+from .l2m import L2M
+
+HELD_OUT = 0.1  # share of each dataset's episodes the ARM never trains on
+
+
+class LLIT(L2M):
+    name = "llit"
+    uses_language = True
+    defaults = L2M.defaults | {
+        "level": "task",
+        "language_backend": "local",
+        "query_language": True,
+        "alpha": 1.0,
+        "arm": True,
+        "lam": 0.1,
+        "arm_steps": 300,
+        "arm_batch": 128,
+        "arm_lr": 1e-3,
+    }
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.arm = AuxiliaryRewardModel() if self.extra["arm"] else None
+        self.arm_report: list[dict] = []
+        self.seen: list[int] = []
+
+    def query_dim(self) -> int:
+        return self.model_cfg.n_embd + (384 if self.extra["query_language"] else 0)
+
+    # -- language -------------------------------------------------------------------------------
+    def begin_sequence(self, datas):
+        from ..language import task_language
+        from ..language.grounding import embed, ground
+
+        super().begin_sequence(datas)
+        self.cards = list({d.card.id: d.card for d in datas}.values())
+        self.task_ids = [c.id for c in self.cards]
+        # kept only to measure the ARM on held-out episodes of tasks already seen; never trained on ahead of time
+        self.datas_by_task = {self.task_ids.index(d.card.id): d for d in datas}
+        level, S = self.extra["level"], self.dims.obs_dim
+        self.language = [task_language(c.id, level, self.extra["language_backend"]) for c in self.cards]
+        self.content_emb = torch.from_numpy(embed([lang.content for lang in self.language]))  # (T, 384), unit norm
+        self.dim_text = torch.zeros(len(self.cards), S, 384)
+        self.dim_mask = torch.zeros(len(self.cards), S)
+        self.groundings = []
+        for k, (card, lang) in enumerate(zip(self.cards, self.language)):
+            g = ground(card, level, lang.tips)
+            self.groundings.append(g)
+            self.dim_text[k, : len(g.texts)] = torch.from_numpy(embed(list(g.texts)))
+            self.dim_mask[k, : len(g.texts)] = 1.0
+
+    def query(self, tokens, mask, task_index):
+        q = F.normalize(state_query(tokens, mask).detach(), dim=-1)
+        if not self.extra["query_language"]:
+            return q
+        return torch.cat([q, self.extra["alpha"] * self.content_emb[task_index]], dim=-1)
+
+    def train_task_index(self, batch):
+        return torch.full((batch.states.shape[0],), self.current, dtype=torch.long)
+
+    # -- the ARM --------------------------------------------------------------------------------
+    def _states(self, data, rows=None) -> torch.Tensor:
+        obs = data.observations if rows is None else data.observations[rows]
+        out = np.zeros((len(obs), self.dims.obs_dim), dtype=np.float32)
+        out[:, : data.obs_dim] = self.norm(obs)
+        return torch.from_numpy(out)
+
+    def _phi(self, states: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:
+        """R_a of states (B, S) of task k (one index for the batch, or one per row)."""
+        return self.arm(states, self.dim_text[k], self.dim_mask[k])
+
+    def _split(self, data):
+        n_train = max(1, int(round(len(data.starts) * (1 - HELD_OUT))))
+        train = np.flatnonzero(data.episode_of < n_train)
+        held = np.flatnonzero(data.episode_of >= n_train)
+        return train, held
+
+    def _train_arm(self, data) -> None:
+        train, _ = self._split(data)
+        opt = torch.optim.AdamW(self.arm.parameters(), lr=self.extra["arm_lr"], weight_decay=1e-4)
+        k = self.current
+        rng = np.random.default_rng([self.seed, 2, self.task])
+        self.arm.train()
+        for _ in range(int(self.extra["arm_steps"])):
+            rows = rng.choice(train, size=self.extra["arm_batch"])
+            loss = F.mse_loss(self._phi(self._states(data, rows), k), torch.from_numpy(data.rtg[rows]))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        self.arm.eval()
+
+    @torch.no_grad()
+    def _potential(self, data, k: int) -> np.ndarray:
+        s = self._states(data)
+        return torch.cat([self._phi(s[i : i + 4096], k) for i in range(0, len(s), 4096)]).numpy()
+
+    def _shaped(self, data):
+        """The task's data with returns-to-go shaped by Φ = R_a (potential-based, γ = 1)."""
+        if self.arm is None or self.extra["lam"] == 0:
+            return data
+        phi = self._potential(data, self.task_ids.index(data.card.id))
+        last = data.starts + data.lengths - 1  # (E,) last stored step of each episode
+        rtg = data.rtg + self.extra["lam"] * (phi[last][data.episode_of] - phi)
+        return dataclasses.replace(data, rtg=rtg.astype(np.float32))
+
+    @torch.no_grad()
+    def _report(self) -> dict:
+        out = {"after_task": self.task, "held_out_spearman": {}}
+        for k in self.seen:
+            data = self.datas_by_task[k]
+            _, held = self._split(data)
+            phi = self._potential(dataclasses.replace(data, observations=data.observations[held]), k)
+            out["held_out_spearman"][self.task_ids[k]] = round(spearman(phi, data.rtg[held]), 4)
+        return out
+
+    def eval_shaping(self):
+        if self.arm is None or self.extra["lam"] == 0:
+            return None
+        lam = self.extra["lam"]
+        return lambda s_t, s_t1, k: lam * (self._phi(s_t1, k) - self._phi(s_t, k))
+
+    # -- the protocol's calls -------------------------------------------------------------------
+    def begin_task(self, task, data, steps):
+        self.current = self.task_ids.index(data.card.id)
+        super().begin_task(task, data, steps)
+        if self.arm is not None:
+            if self.current not in self.seen:
+                self.seen.append(self.current)
+            self._train_arm(data)
+            self.arm_report.append(self._report())
+            self.data = self._shaped(data)
+
+    def extra_state(self):
+        arm = self.arm.state_dict() if self.arm is not None else None
+        return super().extra_state() | {
+            "arm": arm,
+            "arm_report": self.arm_report,
+            "seen": self.seen,
+            "current": getattr(self, "current", 0),
+        }
+
+    def load_extra_state(self, state):
+        super().load_extra_state(state)
+        if self.arm is not None:
+            self.arm.load_state_dict(state["arm"])
+            self.arm.eval()
+        self.arm_report, self.seen, self.current = state["arm_report"], state["seen"], state["current"]
+
+    def load_state_dict(self, state, data, task_steps):
+        super().load_state_dict(state, data, task_steps)
+        if data is not None:
+            self.data = self._shaped(data)
+
+    def diagnostics(self):
+        return {"arm_rank_correlation": self.arm_report} if self.arm is not None else {}
+
+    def config(self):
+        lang = {
+            "level": self.extra["level"],
+            "query_language": self.extra["query_language"],
+            "tasks": {
+                lang.task: {"content": lang.content, "tips": lang.tips, "provenance": lang.provenance, "grounding": list(g.texts)}
+                for lang, g in zip(self.language, self.groundings)
+            },
+        }
+        return super().config() | {"language": lang}
+
+
+class LLITNoARM(LLIT):
+    """LLIT without the auxiliary reward model (λ = 0): language only in the pool's query."""
+
+    name = "llit-no-arm"
+    defaults = LLIT.defaults | {"arm": False, "lam": 0.0}
+
+
+class LLITNoLang(LLIT):
+    """LLIT with the state-only query of L2M; the ARM (with its grounded tips) is kept."""
+
+    name = "llit-no-lang"
+    defaults = LLIT.defaults | {"query_language": False}

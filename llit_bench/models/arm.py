@@ -1,0 +1,57 @@
+"""Auxiliary reward model (LLIT Eq. 3): R_a(s) from one token per observation dimension.
+
+token_i = [W_text · emb(D_t^i) ; MLP(s_i)]   (d/2 each; emb is the 384-dim sentence embedding)
+R_a(s)  = head(masked mean over i of Transformer(tokens))
+No positional embedding: a dimension is known by its text, so one model serves tasks whose
+dimensions mean different things. Target (our choice; the paper does not say): the task's
+return-to-go divided by its card's reward scale, i.e. a Monte-Carlo value of the expert's
+behaviour, comparable across tasks. It is used as a shaping potential Φ = R_a when returns-to-go
+are computed: r' = r + λ (Φ(s') − Φ(s)), so RTG'_t = RTG_t + λ (Φ(s_last) − Φ(s_t)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+
+class AuxiliaryRewardModel(nn.Module):
+    def __init__(self, text_dim: int = 384, d: int = 64, n_layer: int = 2, n_head: int = 4):
+        super().__init__()
+        self.text_proj = nn.Linear(text_dim, d // 2)
+        self.value_embed = nn.Sequential(nn.Linear(1, d // 2), nn.GELU(), nn.Linear(d // 2, d // 2))
+        layer = nn.TransformerEncoderLayer(d, n_head, 2 * d, dropout=0.0, batch_first=True, norm_first=True)
+        self.encoder = nn.TransformerEncoder(layer, n_layer, enable_nested_tensor=False)
+        self.head = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, 1))
+
+    def forward(self, states: torch.Tensor, text: torch.Tensor, dim_mask: torch.Tensor) -> torch.Tensor:
+        """states (B, S) normalised; text (B, S, 384) or (S, 384) if shared, embeddings of D_t^i;
+        dim_mask (B, S) or (S,), 1 for real dims -> (B,)."""
+        B = states.shape[0]
+        t = self.text_proj(text)  # projected once when the batch shares one task's text
+        if t.dim() == 2:
+            t, dim_mask = t.expand(B, -1, -1), dim_mask.expand(B, -1)
+        tok = torch.cat([t, self.value_embed(states[..., None])], dim=-1)  # (B, S, d)
+        h = self.encoder(tok, src_key_padding_mask=dim_mask == 0)
+        m = dim_mask[..., None]
+        return self.head((h * m).sum(1) / m.sum(1).clamp(min=1)).squeeze(-1)
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Rank correlation (average ranks for ties)."""
+
+    def ranks(x):
+        order = np.argsort(x, kind="stable")
+        r = np.empty(len(x))
+        r[order] = np.arange(len(x))
+        _, inv, counts = np.unique(x, return_inverse=True, return_counts=True)
+        sums = np.bincount(inv, weights=r)
+        return (sums / counts)[inv]
+
+    if len(a) < 2:
+        return float("nan")
+    ra, rb = ranks(np.asarray(a)), ranks(np.asarray(b))
+    if ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
