@@ -21,6 +21,20 @@ def minari_root(tmp_path, monkeypatch):
 
 
 @pytest.fixture(scope="session")
+def _language_caches(tmp_path_factory):
+    return tmp_path_factory.mktemp("language")
+
+
+@pytest.fixture(autouse=True)
+def language_caches(_language_caches, monkeypatch):
+    """New LLM answers and embeddings go to a per-session folder, never to the user's cache: the
+    shipped cache must serve every registered task by itself."""
+    monkeypatch.setenv("LLIT_LANGUAGE_CACHE", str(_language_caches / "language.json"))
+    monkeypatch.setenv("LLIT_EMBEDDING_CACHE", str(_language_caches / "embeddings.npz"))
+    return _language_caches
+
+
+@pytest.fixture(scope="session")
 def smoke_datasets(tmp_path_factory):
     """The smoke sequence, 3 expert episodes per task, collected once per test session through the CLI."""
     root = tmp_path_factory.mktemp("smoke-minari")

@@ -25,9 +25,12 @@ def _cfg(smoke_datasets, tmp_path, method, **kw):
     )
 
 
+FAST = {"arm_steps": 20}  # LLIT's ARM: a few steps are enough to exercise it
+
+
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets, tmp_path):
-    result = run(_cfg(smoke_datasets, tmp_path, method))
+    result = run(_cfg(smoke_datasets, tmp_path, method, extra=FAST if method.startswith("llit") else {}))
     sm = result["success_matrix"]
     assert sm["steps"] == [20, 40, 60, 80] and np.asarray(sm["success"]).shape == (4, 2)
     assert result["metrics"] == compute_metrics(sm["success"], sm["steps"], 40)  # numbers follow from the matrix
@@ -37,6 +40,19 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     run_dir = tmp_path / "runs" / "smoke" / "smoke" / method / "seed0"
     assert json.loads((run_dir / "result.json").read_text())["metrics"] == result["metrics"]
     assert (run_dir / "success.png").stat().st_size > 1000 and (run_dir / "checkpoint.pt").exists()
+    assert result["method"]["uses_language"] == method.startswith("llit")
+    if method == "l2m" or method.startswith("llit"):
+        pu = result["method"]["diagnostics"]["pool_usage"]
+        assert np.allclose(np.asarray(pu["selection"]).sum(1), 1.0) and (run_dir / "pool.png").stat().st_size > 1000
+    if method.startswith("llit"):
+        lang = result["method"]["config"]["language"]
+        assert lang["level"] == "task" and set(lang["tasks"]) == set(result["sequence"]["tasks"])
+        prov = lang["tasks"]["metaworld/faucet-close-v3"]["provenance"]["tips"]
+        assert prov["backend"] == "local" and len(prov["prompt_hash"]) == 16
+        arm = result["method"]["diagnostics"].get("arm_rank_correlation")
+        assert (arm is None) == (method == "llit-no-arm")
+        if arm:
+            assert [r["after_task"] for r in arm] == [0, 1] and len(arm[1]["held_out_spearman"]) == 2
 
 
 def test_same_seed_same_matrix_and_resume_matches_uninterrupted(smoke_datasets, tmp_path):
@@ -64,6 +80,16 @@ def _run_args(out, manifest_dir, *extra: str) -> list[str]:
         "--no-progress",
         *extra,
     ]
+
+
+def test_llit_resume_matches_uninterrupted(smoke_datasets, tmp_path):
+    """The ARM, the shaped returns and the pool's counts all come back from the checkpoint."""
+    full = run(_cfg(smoke_datasets, tmp_path / "a", "llit", extra=FAST))
+    cut = _cfg(smoke_datasets, tmp_path / "b", "llit", extra=FAST, max_steps=60)  # stops inside task 1
+    assert "stopped_at" in run(cut)
+    resumed = run(_cfg(smoke_datasets, tmp_path / "b", "llit", extra=FAST))
+    assert resumed["success_matrix"] == full["success_matrix"] and resumed["returns_matrix"] == full["returns_matrix"]
+    assert resumed["method"]["diagnostics"]["arm_rank_correlation"] == full["method"]["diagnostics"]["arm_rank_correlation"]
 
 
 def test_bad_input(smoke_datasets, tmp_path):

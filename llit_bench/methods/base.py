@@ -67,7 +67,7 @@ class Method:
         self.task = -1
         self.steps_in_task = 0
         self.task_steps = 0
-        self.optimizer = configure_optimizer(self.trainable_parameters(), train.lr, train.weight_decay)
+        self.optimizer = self.make_optimizer()
         self.use_amp = train.amp == "on" or (train.amp == "auto" and bf16_supported())
 
     # -- what the protocol calls -------------------------------------------------------------
@@ -76,7 +76,7 @@ class Method:
 
     def begin_task(self, task: int, data: TaskData, steps: int) -> None:
         self.task, self.data, self.task_steps, self.steps_in_task = task, data, steps, 0
-        self.optimizer = configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
+        self.optimizer = self.make_optimizer()
 
     def end_task(self, task: int, data: TaskData) -> None:
         pass
@@ -119,6 +119,10 @@ class Method:
     def trainable_parameters(self) -> list[torch.nn.Parameter]:
         return [p for p in self.model.parameters() if p.requires_grad]
 
+    def make_optimizer(self) -> torch.optim.Optimizer:
+        """A fresh optimiser over `trainable_parameters()` (per task, as Continual World resets it)."""
+        return configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
+
     def sample(self) -> Batch:
         return sample_windows(self.data, self.train_cfg.batch_size, self.model_cfg.context, self.dims, self.norm, self.rng)
 
@@ -156,7 +160,7 @@ class Method:
         self.model.load_state_dict(state["model"])
         self.task, self.steps_in_task, self.data, self.task_steps = state["task"], state["steps_in_task"], data, task_steps
         self.load_extra_state(state["extra_state"])
-        self.optimizer = configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
+        self.optimizer = self.make_optimizer()
         self.optimizer.load_state_dict(state["optimizer"])
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])

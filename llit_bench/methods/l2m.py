@@ -12,7 +12,9 @@ It knows only the observation window, never the task (no task index).
 
 from __future__ import annotations
 
+import numpy as np
 import torch
+import torch.nn.functional as F
 
 from ..data.windows import concat_batches, sample_windows
 from ..errors import LlitError
@@ -33,7 +35,7 @@ class L2M(Method):
         self.pool = ModulationPool(int(self.extra["pool_size"]), cfg.n_layer, cfg.n_embd, self.query_dim())
         self.pull_sim = torch.zeros(())
         self._set_frozen(self.extra["backbone"] == "pretrain")
-        self.optimizer = self._optimizer()
+        self.optimizer = self.make_optimizer()
 
     # -- the query ------------------------------------------------------------------------------
     def query_dim(self) -> int:
@@ -52,21 +54,54 @@ class L2M(Method):
         pool = list(getattr(self, "pool", torch.nn.Module()).parameters())
         return pool + ([] if getattr(self, "backbone_frozen", False) else list(self.model.parameters()))
 
-    def _optimizer(self):
+    def make_optimizer(self):
         # modulators start at 1 and keys are directions: no weight decay on the pool
-        return configure_optimizer(
-            self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay, no_decay=self.pool.parameters()
-        )
+        pool = self.pool.parameters() if hasattr(self, "pool") else ()  # Method.__init__ calls this before the pool exists
+        return configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay, no_decay=pool)
 
     def begin_sequence(self, datas):
+        # kept for the pool-usage diagnostics after training only; training sees one task at a time
+        self.sequence_datas = list({d.card.id: d for d in datas}.values())
         if self.extra["backbone"] == "pretrain":
             self._pretrain()
+
+    def task_index_of(self, k: int, n: int) -> torch.Tensor | None:
+        return None
+
+    @torch.no_grad()
+    def pool_usage(self, windows: int = 256) -> dict:
+        """Which keys each task's windows select at evaluation, and how alike the tasks' modulations are.
+
+        The modulation of a task is the selection-weighted mean of (l_k, l_v, l_ff) − 1 (the
+        deviation from identity); similarity is the cosine between two tasks' modulations."""
+        from ..data.windows import sample_windows
+
+        self.model.eval()
+        self.pool.eval()
+        rng = np.random.default_rng([self.seed, 3])
+        hist = []
+        for k, d in enumerate(self.sequence_datas):
+            b = sample_windows(d, windows, self.model_cfg.context, self.dims, self.norm, rng)
+            tokens = self.model.embed(b.states, b.actions, b.rtg, b.timesteps)
+            idx, _ = self.pool.select(self.query(tokens, b.mask, self.task_index_of(k, windows)))
+            hist.append(torch.bincount(idx, minlength=self.pool.size).float() / windows)
+        H = torch.stack(hist)  # (T, M)
+        vec = torch.cat([self.pool.l_k.flatten(1), self.pool.l_v.flatten(1), self.pool.l_ff.flatten(1)], dim=1) - 1.0  # (M, P)
+        mod = F.normalize(H @ vec, dim=1)
+        return {
+            "tasks": [d.card.id for d in self.sequence_datas],
+            "selection": H.numpy().round(4).tolist(),
+            "modulation_similarity": (mod @ mod.T).numpy().round(4).tolist(),
+        }
+
+    def diagnostics(self):
+        return {"pool_usage": self.pool_usage()} if getattr(self, "sequence_datas", None) else {}
 
     def begin_task(self, task, data, steps):
         self.task, self.data, self.task_steps, self.steps_in_task = task, data, steps, 0
         self._set_frozen(self.extra["backbone"] == "pretrain" or task > 0)
         self.pool.begin_task(task)
-        self.optimizer = self._optimizer()
+        self.optimizer = self.make_optimizer()
 
     # -- forward passes -------------------------------------------------------------------------
     def train_step(self):
@@ -142,11 +177,6 @@ class L2M(Method):
         self.pool.load_state_dict(state["pool"])
         self.pretrained_on = state["pretrained_on"]
         self._set_frozen(self.extra["backbone"] == "pretrain" or self.task > 0)
-
-    def load_state_dict(self, state, data, task_steps):
-        super().load_state_dict(state, data, task_steps)
-        self.optimizer = self._optimizer()
-        self.optimizer.load_state_dict(state["optimizer"])
 
     def config(self):
         return super().config() | {"backbone": self.extra["backbone"], "pretrained_on": getattr(self, "pretrained_on", None)}

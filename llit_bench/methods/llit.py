@@ -100,7 +100,8 @@ class LLIT(L2M):
         return self.arm(states, self.dim_text[k], self.dim_mask[k])
 
     def _split(self, data):
-        n_train = max(1, int(round(len(data.starts) * (1 - HELD_OUT))))
+        E = len(data.starts)
+        n_train = max(1, min(E - 1, int(round(E * (1 - HELD_OUT)))))  # at least one held-out episode when E > 1
         train = np.flatnonzero(data.episode_of < n_train)
         held = np.flatnonzero(data.episode_of >= n_train)
         return train, held
@@ -122,6 +123,8 @@ class LLIT(L2M):
     @torch.no_grad()
     def _potential(self, data, k: int) -> np.ndarray:
         s = self._states(data)
+        if len(s) == 0:
+            return np.zeros(0, dtype=np.float32)
         return torch.cat([self._phi(s[i : i + 4096], k) for i in range(0, len(s), 4096)]).numpy()
 
     def _shaped(self, data):
@@ -181,8 +184,17 @@ class LLIT(L2M):
         if data is not None:
             self.data = self._shaped(data)
 
+    def task_index_of(self, k, n):
+        return torch.full((n,), k, dtype=torch.long)
+
     def diagnostics(self):
-        return {"arm_rank_correlation": self.arm_report} if self.arm is not None else {}
+        out = super().diagnostics()
+        if "pool_usage" in out:
+            e = self.content_emb
+            out["pool_usage"]["content_similarity"] = (e @ e.T).numpy().round(4).tolist()
+        if self.arm is not None:
+            out["arm_rank_correlation"] = self.arm_report
+        return out
 
     def config(self):
         lang = {

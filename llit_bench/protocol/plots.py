@@ -31,3 +31,36 @@ def plot_success(result: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_pool(result: dict, path: Path) -> None:
+    """Key selection per task, modulation similarity between tasks, and (LLIT) its relation to
+    the similarity of the tasks' content embeddings (the claim that related tasks share more)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    pu = result["method"]["diagnostics"]["pool_usage"]
+    names = [t.split("/")[-1] for t in pu["tasks"]]
+    sel, mod = np.asarray(pu["selection"]), np.asarray(pu["modulation_similarity"])
+    content = np.asarray(pu["content_similarity"]) if "content_similarity" in pu else None
+    ncol = 3 if content is not None else 2
+    fig, axes = plt.subplots(1, ncol, figsize=(5 * ncol, 4.5))
+    axes[0].imshow(sel, aspect="auto", cmap="viridis", vmin=0, vmax=1)
+    axes[0].set(title="key selection (share of windows)", xlabel="key", yticks=range(len(names)), yticklabels=names)
+    im = axes[1].imshow(mod, cmap="coolwarm", vmin=-1, vmax=1)
+    axes[1].set(title="modulation similarity", xticks=range(len(names)), yticks=range(len(names)), yticklabels=names)
+    axes[1].set_xticklabels(names, rotation=90)
+    fig.colorbar(im, ax=axes[1], fraction=0.046)
+    if content is not None:
+        off = ~np.eye(len(names), dtype=bool)
+        x, y = content[off], mod[off]
+        r = np.corrcoef(x, y)[0, 1] if len(x) > 1 and x.std() > 0 and y.std() > 0 else float("nan")
+        axes[2].scatter(x, y, s=12)
+        axes[2].set(title=f"task pairs (Pearson r = {r:.2f})", xlabel="content-embedding cosine", ylabel="modulation cosine")
+    fig.suptitle(f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']}, seed {result['seed']})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

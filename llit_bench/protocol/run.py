@@ -212,6 +212,10 @@ def run(cfg: RunConfig) -> dict[str, Any]:
         from .plots import plot_success
 
         plot_success(result, run_dir / "success.png")
+        if "pool_usage" in result["method"]["diagnostics"]:
+            from .plots import plot_pool
+
+            plot_pool(result, run_dir / "pool.png")
     except ImportError:
         pass
     return result
