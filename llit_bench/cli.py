@@ -208,6 +208,47 @@ def _cmd_infer(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from . import leaderboard as lb
+    from .provenance import atomic_write_text
+
+    if args.action == "validate":
+        bad = 0
+        for f in args.files:
+            problems = lb.validate_file(Path(f), args.manifest_dir)
+            for p in problems:
+                print(f"{f}: {p}")
+            if not problems:
+                print(f"{f}: valid")
+            bad += bool(problems)
+        return 1 if bad else 0
+    if args.action == "build":
+        for path in lb.build(Path(args.submissions), Path(args.out), args.manifest_dir, html_page=args.html):
+            print(path)
+        return 0
+    if args.action == "pack":
+        if not args.output:
+            raise LlitError("leaderboard pack: give -o leaderboards/submissions/<name>.json")
+        sub = lb.pack([Path(f) for f in args.files], args.submitter, args.code)
+        problems = lb.submission_problems(sub, args.manifest_dir)
+        for p in problems:
+            print(f"{args.output}: {p}", file=sys.stderr)
+        if problems:
+            return 1
+        atomic_write_text(Path(args.output), json.dumps(sub, indent=1) + "\n")
+        print(args.output)
+        return 0
+    if args.action == "verify":
+        rec = lb.verify(Path(args.files[0]), args.seed, args.root, args.tolerance, args.write, args.manifest_dir)
+        print(
+            f"{args.files[0]}: seed {rec['seed']} rerun, max |Δ success| = {rec['max_abs_diff']} (tolerance {rec['tolerance']}): {'PASSED' if rec['passed'] else 'FAILED'}"
+        )
+        return 0 if rec["passed"] else 1
+    raise LlitError(f"unknown leaderboard action {args.action!r}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="llit-bench", description="Offline continual-RL datasets and benchmark for LLIT.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -275,6 +316,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-grounding", action="store_true", help="do not print the grounding")
     p.add_argument("--show", action="store_true", help="print every task even when there are many")
     p.set_defaults(func=_cmd_infer)
+
+    p = sub.add_parser("leaderboard", help="validate, pack, build and verify leaderboard submissions")
+    p.add_argument("action", choices=["validate", "pack", "build", "verify"])
+    p.add_argument("files", nargs="*", help="validate: result or submission files; pack: result files; verify: one submission")
+    p.add_argument("--manifest-dir", default="datasets")
+    p.add_argument("--submissions", default="leaderboards/submissions", help="build: where the submissions are")
+    p.add_argument("--out", default="leaderboards", help="build: where the boards go")
+    p.add_argument("--html", action="store_true", help="build: an HTML page as well")
+    p.add_argument("-o", "--output", help="pack: the submission file to write")
+    p.add_argument("--submitter", default="llit-bench developers", help="pack: who submits")
+    p.add_argument("--code", default="https://github.com/llit-bench/llit-bench", help="pack: link to the code that made the runs")
+    p.add_argument("--seed", type=int, help="verify: which seed to rerun (default the lowest)")
+    p.add_argument("--root", help="verify: Minari datasets root for the rerun")
+    p.add_argument("--tolerance", type=float, default=0.2, help="verify: largest allowed |Δ| of one success-matrix entry")
+    p.add_argument("--write", action="store_true", help="verify: record a passed verification in the submission")
+    p.set_defaults(func=_cmd_leaderboard)
 
     p = sub.add_parser("methods", help="list methods")
     p.set_defaults(func=_cmd_methods)

@@ -1,0 +1,113 @@
+"""Validation of results and submissions: every problem found, one line each, naming the field.
+
+Checks: the JSON parses; the JSON Schema (`schemas/*.schema.json`, versioned); P, F and G
+recomputed from the success matrix; dataset ids and sha256 against `datasets/*.json`; the
+protocol id and version against the protocol files; seeds against the protocol's seeds; a
+submission holds one method, sequence and protocol, and at least MIN_SEEDS distinct seeds.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+
+from ..errors import LlitError
+from ..manifest import manifest_hashes
+from ..protocol.metrics import compute_metrics
+from ..protocol.spec import load_protocol
+
+MIN_SEEDS = 3
+TOLERANCE = 1e-6  # recomputed metrics must match to rounding
+
+
+def schema(name: str) -> dict:
+    return json.loads(resources.files("llit_bench.leaderboard").joinpath("schemas", f"{name}-v1.schema.json").read_text())
+
+
+def read_json(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except OSError as e:
+        raise LlitError(f"{path}: cannot read ({e.strerror})") from None
+    except ValueError as e:
+        raise LlitError(f"{path}: not valid JSON (truncated or edited?): {e}") from None
+
+
+def _schema_problems(doc: dict, name: str) -> list[str]:
+    import jsonschema
+    from referencing import Registry, Resource
+
+    result = schema("result")
+    registry = Registry().with_resource(result["$id"], Resource.from_contents(result))
+    validator = jsonschema.Draft202012Validator(schema(name), registry=registry)
+    out = []
+    for e in sorted(validator.iter_errors(doc), key=lambda e: list(e.absolute_path)):
+        where = ".".join(str(p) for p in e.absolute_path) or "(top level)"
+        out.append(f"{where}: {e.message}")
+    return out
+
+
+def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: str = "") -> list[str]:
+    """Everything wrong with one run's result (empty when valid)."""
+    p = _schema_problems(result, "result")
+    if p:
+        return [f"{where}{x}" for x in p]
+    out = []
+    sm = result["success_matrix"]
+    try:
+        proto = load_protocol(result["protocol"]["id"])
+    except LlitError as e:
+        return [f"{where}protocol.id: {e}"]
+    if result["protocol"]["version"] != proto.version:
+        out.append(f"{where}protocol.version: {result['protocol']['version']}, but protocol {proto.id} is version {proto.version}")
+    if result["seed"] not in proto.seeds:
+        out.append(f"{where}seed: {result['seed']} is not one of protocol {proto.id}'s seeds {list(proto.seeds)}")
+    n_tasks = len(result["sequence"]["tasks"])
+    if any(len(row) != n_tasks for row in sm["success"]) or len(sm["success"]) != len(sm["steps"]):
+        return out + [f"{where}success_matrix: shape does not match {len(sm['steps'])} evaluations × {n_tasks} tasks"]
+    try:
+        spec = result["protocol"]["spec"]
+        metrics = compute_metrics(sm["success"], sm["steps"], spec["steps_per_task"], spec["threshold"], spec["consecutive"])
+    except (KeyError, ValueError) as e:
+        return out + [f"{where}success_matrix: metrics cannot be recomputed ({e})"]
+    for k, v in metrics.items():
+        if k in result["metrics"] and abs(result["metrics"][k] - v) > TOLERANCE:
+            out.append(f"{where}metrics.{k}: {result['metrics'][k]} but the success matrix gives {v:.6g}")
+    hashes = manifest_hashes(manifest_dir)
+    for i, d in enumerate(result["datasets"]):
+        if d["id"] not in hashes:
+            out.append(f"{where}datasets[{i}].id: {d['id']} is in no manifest under {manifest_dir}/")
+        elif hashes[d["id"]] != d["sha256"]:
+            out.append(f"{where}datasets[{i}].sha256: {d['sha256'][:12]}… differs from the manifest's {hashes[d['id']][:12]}… ({d['id']})")
+    return out
+
+
+def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_seeds: int = MIN_SEEDS) -> list[str]:
+    p = _schema_problems(sub, "submission")
+    if p:
+        return p
+    out = []
+    for i, r in enumerate(sub["runs"]):
+        out += result_problems(r, manifest_dir, where=f"runs[{i}].")
+        for field, value in (
+            ("method.name", r["method"]["name"]),
+            ("sequence.name", r["sequence"]["name"]),
+            ("protocol.id", r["protocol"]["id"]),
+        ):
+            expected = sub[field.split(".")[0]]
+            if value != expected:
+                out.append(f"runs[{i}].{field}: {value}, but the submission is for {expected}")
+    seeds = [r["seed"] for r in sub["runs"]]
+    if len(set(seeds)) != len(seeds):
+        out.append(f"runs: seeds repeat ({seeds})")
+    if len(set(seeds)) < min_seeds:
+        out.append(f"runs: {len(set(seeds))} seed(s); a submission needs at least {min_seeds}")
+    return out
+
+
+def validate_file(path: Path, manifest_dir: str | Path = "datasets") -> list[str]:
+    doc = read_json(path)
+    if not isinstance(doc, dict):
+        return ["(top level): not a JSON object"]
+    return submission_problems(doc, manifest_dir) if "runs" in doc else result_problems(doc, manifest_dir)

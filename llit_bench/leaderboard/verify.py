@@ -1,0 +1,92 @@
+"""Pack runs into a submission; re-run one seed of a submission and compare success matrices.
+
+Tolerance: the largest absolute difference between two entries of the success matrix. On the
+machine kind a run was made on, a rerun is exact (0.0; the protocol fixes every seed). Across
+CPUs, float reductions differ in their last bits and a policy can flip an episode: the default
+tolerance, 0.2, allows one episode of five to flip in an entry of a `lite` run.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LlitError
+from ..provenance import atomic_write_text, hardware
+from .validate import read_json, submission_problems
+
+DEFAULT_TOLERANCE = 0.2
+
+
+def pack(result_files: list[Path], submitter: str, code: str) -> dict:
+    runs = [read_json(p) for p in result_files]
+    if not runs:
+        raise LlitError("pack: no result files given")
+    first = runs[0]
+    return {
+        "schema_version": 1,
+        "method": first["method"]["name"],
+        "sequence": first["sequence"]["name"],
+        "protocol": first["protocol"]["id"],
+        "submitter": submitter,
+        "code": code,
+        "runs": sorted(runs, key=lambda r: r["seed"]),
+    }
+
+
+def verify(
+    path: Path,
+    seed: int | None = None,
+    root: str | None = None,
+    tolerance: float = DEFAULT_TOLERANCE,
+    write: bool = False,
+    manifest_dir: str = "datasets",
+) -> dict:
+    """Re-run one seed from its recorded config; returns the verification record."""
+    from ..protocol import RunConfig, run
+
+    sub = read_json(path)
+    problems = submission_problems(sub, manifest_dir)
+    if problems:
+        raise LlitError(f"{path}: {problems[0]}; fix it before verifying (llit-bench leaderboard validate {path})")
+    runs = {r["seed"]: r for r in sub["runs"]}
+    seed = min(runs) if seed is None else seed
+    if seed not in runs:
+        raise LlitError(f"{path}: no run with seed {seed}; it has {sorted(runs)}")
+    recorded = runs[seed]
+    rc = recorded["run_config"]
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = RunConfig(
+            method=rc["method"],
+            sequence=rc["sequence"],
+            protocol=rc["protocol"],
+            seed=rc["seed"],
+            out=tmp,
+            root=root if root is not None else rc.get("root"),
+            manifest_dir=manifest_dir,
+            eval_workers=rc.get("eval_workers", 2),
+            resume=False,
+            progress=False,
+            extra=rc.get("extra", {}),
+        )
+        fresh = run(cfg)
+    a, b = np.asarray(recorded["success_matrix"]["success"]), np.asarray(fresh["success_matrix"]["success"])
+    if a.shape != b.shape:
+        raise LlitError(f"verify: the rerun's success matrix has shape {b.shape}, the submission's {a.shape}")
+    diff = float(np.abs(a - b).max())
+    record = {
+        "seed": seed,
+        "max_abs_diff": round(diff, 6),
+        "tolerance": tolerance,
+        "passed": diff <= tolerance,
+        "hardware": hardware().get("cpu"),
+        "date": datetime.now(timezone.utc).date().isoformat(),
+    }
+    if write and record["passed"]:
+        sub["verified"] = record
+        atomic_write_text(Path(path), json.dumps(sub, indent=1) + "\n")
+    return record

@@ -1,0 +1,106 @@
+"""Leaderboard: validation names the broken field, build is byte-for-byte deterministic, verify reruns."""
+
+import copy
+import json
+
+import pytest
+
+from llit_bench.leaderboard import build, pack, submission_problems, validate_file, verify
+from llit_bench.protocol import RunConfig, compute_metrics, run
+
+from .conftest import run_cli
+
+
+@pytest.fixture(scope="module")
+def submission(smoke_datasets, tmp_path_factory):
+    root, manifest = smoke_datasets
+    out = tmp_path_factory.mktemp("lb-runs")
+    files = []
+    for seed in (0, 1, 2):
+        cfg = RunConfig(
+            method="finetune",
+            sequence="smoke",
+            protocol="smoke",
+            seed=seed,
+            out=str(out),
+            root=str(root),
+            manifest_dir=str(manifest.parent),
+            progress=False,
+        )
+        run(cfg)
+        files.append(cfg.run_dir() / "result.json")
+    return pack(files, "tests", "https://example.org/code"), manifest.parent, root
+
+
+def _write(tmp_path, doc, name="sub.json"):
+    p = tmp_path / name
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def test_valid_submission_passes_and_edits_are_named(submission, tmp_path):
+    sub, manifests, _ = submission
+    assert submission_problems(sub, manifests) == []
+    edited = copy.deepcopy(sub)
+    edited["runs"][1]["metrics"]["P"] = 0.99
+    assert any(p.startswith("runs[1].metrics.P: 0.99 but the success matrix gives") for p in submission_problems(edited, manifests))
+    wrong_hash = copy.deepcopy(sub)
+    wrong_hash["runs"][0]["datasets"][0]["sha256"] = "0" * 64
+    assert any(p.startswith("runs[0].datasets[0].sha256:") for p in submission_problems(wrong_hash, manifests))
+    old_proto = copy.deepcopy(sub)
+    old_proto["runs"][2]["protocol"]["version"] = 0
+    assert any(
+        p.startswith("runs[2].protocol.version: 0, but protocol smoke is version") for p in submission_problems(old_proto, manifests)
+    )
+    two_seeds = copy.deepcopy(sub)
+    two_seeds["runs"] = two_seeds["runs"][:2]
+    assert "runs: 2 seed(s); a submission needs at least 3" in submission_problems(two_seeds, manifests)
+    no_matrix = copy.deepcopy(sub)
+    del no_matrix["runs"][0]["success_matrix"]
+    assert any("runs.0" in p and "success_matrix" in p for p in submission_problems(no_matrix, manifests))
+    truncated = tmp_path / "t.json"
+    truncated.write_text(json.dumps(sub)[:500])
+    res = run_cli(["leaderboard", "validate", str(truncated), "--manifest-dir", str(manifests)], tmp_path)
+    assert res.returncode != 0 and "not valid JSON" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    res = run_cli(["leaderboard", "validate", str(_write(tmp_path, edited)), "--manifest-dir", str(manifests)], tmp_path)
+    assert res.returncode == 1 and "metrics.P" in res.stdout
+    assert validate_file(_write(tmp_path, sub["runs"][0], "run.json"), manifests) == []  # a single result validates too
+
+
+def test_build_is_deterministic_and_sorted_by_P(submission, tmp_path):
+    sub, manifests, _ = submission
+    subs = tmp_path / "submissions"
+    subs.mkdir()
+    _write(subs, sub, "finetune.json")
+    better = copy.deepcopy(sub)
+    better["method"] = "fake-better"
+    for r in better["runs"]:
+        r["method"]["name"] = "fake-better"
+        r["success_matrix"]["success"] = [[1.0] * len(row) for row in r["success_matrix"]["success"]]
+        spec = r["protocol"]["spec"]
+        r["metrics"] = compute_metrics(r["success_matrix"]["success"], r["success_matrix"]["steps"], spec["steps_per_task"])
+    _write(subs, better, "better.json")
+    first = build(subs, tmp_path / "a", manifests, html_page=True)
+    second = build(subs, tmp_path / "b", manifests, html_page=True)
+    assert [p.name for p in first] == ["smoke-smoke.md", "smoke-smoke.png", "smoke-smoke.html"]
+    for a, b in zip(first, second):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    md = first[0].read_text()
+    rows = [ln for ln in md.splitlines() if ln.startswith("| ") and not ln.startswith("| method")]
+    assert rows[0].startswith("| fake-better | 1.000 ± 0.000 [1.000, 1.000]") and rows[1].startswith("| finetune |")
+    assert "0,1,2" in rows[1]
+
+
+def test_verify_passes_and_a_tampered_matrix_fails(submission, tmp_path):
+    sub, manifests, root = submission
+    good = _write(tmp_path, sub)
+    rec = verify(good, seed=0, root=str(root), tolerance=0.0, manifest_dir=str(manifests), write=True)
+    assert rec["passed"] and rec["max_abs_diff"] == 0.0
+    assert json.loads(good.read_text())["verified"]["passed"] is True
+    bad = copy.deepcopy(sub)
+    r = bad["runs"][0]
+    r["success_matrix"]["success"][-1] = [1.0 - x for x in r["success_matrix"]["success"][-1]]
+    r["metrics"] = compute_metrics(r["success_matrix"]["success"], r["success_matrix"]["steps"], r["protocol"]["spec"]["steps_per_task"])
+    assert submission_problems(bad, manifests) == []  # consistent numbers: only a rerun can tell
+    rec = verify(_write(tmp_path, bad, "bad.json"), seed=0, root=str(root), tolerance=0.2, manifest_dir=str(manifests))
+    assert not rec["passed"] and rec["max_abs_diff"] == 1.0
