@@ -43,7 +43,7 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     assert result["method"]["uses_language"] == method.startswith("llit")
     if method == "l2m" or method.startswith("llit"):
         pu = result["method"]["diagnostics"]["pool_usage"]
-        assert np.allclose(np.asarray(pu["selection"]).sum(1), 1.0) and (run_dir / "pool.png").stat().st_size > 1000
+        assert np.allclose(np.asarray(pu["selection"]).sum(1), 1.0, atol=2e-3) and (run_dir / "pool.png").stat().st_size > 1000
     if method.startswith("llit"):
         lang = result["method"]["config"]["language"]
         assert lang["level"] == "task" and set(lang["tasks"]) == set(result["sequence"]["tasks"])

@@ -90,8 +90,8 @@ class L2M(Method):
         mod = F.normalize(H @ vec, dim=1)
         return {
             "tasks": [d.card.id for d in self.sequence_datas],
-            "selection": H.numpy().round(4).tolist(),
-            "modulation_similarity": (mod @ mod.T).numpy().round(4).tolist(),
+            "selection": H.double().numpy().round(4).tolist(),
+            "modulation_similarity": (mod @ mod.T).double().numpy().round(4).tolist(),
         }
 
     def diagnostics(self):

@@ -191,7 +191,7 @@ class LLIT(L2M):
         out = super().diagnostics()
         if "pool_usage" in out:
             e = self.content_emb
-            out["pool_usage"]["content_similarity"] = (e @ e.T).numpy().round(4).tolist()
+            out["pool_usage"]["content_similarity"] = (e @ e.T).double().numpy().round(4).tolist()
         if self.arm is not None:
             out["arm_rank_correlation"] = self.arm_report
         return out
