@@ -104,3 +104,24 @@ def test_verify_passes_and_a_tampered_matrix_fails(submission, tmp_path):
     assert submission_problems(bad, manifests) == []  # consistent numbers: only a rerun can tell
     rec = verify(_write(tmp_path, bad, "bad.json"), seed=0, root=str(root), tolerance=0.2, manifest_dir=str(manifests))
     assert not rec["passed"] and rec["max_abs_diff"] == 1.0
+
+
+def test_committed_boards_rebuild_byte_for_byte(tmp_path):
+    """`llit-bench leaderboard build` on the committed submissions gives the committed boards."""
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    subs = repo / "leaderboards" / "submissions"
+    if not any(subs.glob("*.json")):
+        pytest.skip("no committed submissions")
+    written = build(subs, tmp_path, repo / "datasets", html_page=True)
+    assert written
+    for path in written:
+        committed = repo / "leaderboards" / path.name
+        assert committed.exists(), f"{committed} is not committed; run llit-bench leaderboard build --html"
+        if path.suffix == ".png":  # pixels depend on the font rasteriser; the table is what must match
+            import matplotlib.image as mpimg
+
+            assert mpimg.imread(path).shape == mpimg.imread(committed).shape
+        else:
+            assert path.read_bytes() == committed.read_bytes(), f"{committed} differs from a fresh build"

@@ -67,7 +67,7 @@ def render_markdown(sequence: str, protocol: str, rows: list[dict]) -> str:
     for r in rows:
         seeds = ",".join(str(s) for s in r["seeds"])
         lines.append(
-            f"| {r['method']} | {_fmt(*r['P'])} | {_fmt(*r['F'])} | {_fmt(*r['G'])} | {seeds} | {r['marks']} | {r['verified']} | {r['hardware']} | [{r['submitter']}]({r['code']}) |"
+            f"| {r['method']} | {_fmt(*r['P'])} | {_fmt(*r['F'])} | {_fmt(*r['G'])} | {seeds} | {r['marks']} | {r['verified']} | {r['hardware']} | {r['submitter']} ({r['code']}) |"
         )
     return "\n".join(lines) + "\n"
 
