@@ -106,7 +106,9 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     norm = StateNormalizer.fit(datas[0].observations, dims.obs_dim)  # first task's statistics, frozen
     model_cfg = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
     method = cls(TrainConfig(batch_size=proto.batch_size, extra=dict(cfg.extra)), model_cfg, dims, norm, cfg.seed, n_tasks=n_tasks)
+    t0 = time.perf_counter()
     method.begin_sequence(datas)
+    sequence_setup_seconds = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
 
     eval_tasks = list(dict.fromkeys(tasks))  # cw20 repeats tasks: evaluate each once, map back to positions
     position_of = [eval_tasks.index(t) for t in tasks]
@@ -134,7 +136,9 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     try:
         for t in range(state["task"], n_tasks):
             if state["step"] == 0:
+                t0 = time.perf_counter()
                 method.begin_task(t, datas[t], delta)
+                state["task_setup_seconds"] = state.get("task_setup_seconds", 0.0) + time.perf_counter() - t0  # LLIT: ARM training
             t_seg, seg_steps = time.perf_counter(), 0
             for step in range(state["step"], delta):
                 if cfg.max_steps is not None and done_steps >= cfg.max_steps:
@@ -196,6 +200,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
             "load_seconds": round(load_seconds, 2),
             "train_seconds": round(state["train_seconds"], 2),
             "eval_seconds": round(state["eval_seconds"], 2),
+            "setup_seconds": round(sequence_setup_seconds + state.get("task_setup_seconds", 0.0), 2),
             "wall_seconds_this_process": round(time.perf_counter() - t_start, 2),
             "train_steps_per_s": state["sps"],
         },
@@ -236,5 +241,7 @@ def summary_table(result: dict) -> str:
     for task, s in zip(result["sequence"]["tasks"], final):
         lines.append(f"  {task:40s} final success {s:.2f}")
     tm = result["timing"]
-    lines.append(f"  train {tm['train_seconds']:.0f} s, eval {tm['eval_seconds']:.0f} s, load {tm['load_seconds']:.1f} s")
+    lines.append(
+        f"  train {tm['train_seconds']:.0f} s, eval {tm['eval_seconds']:.0f} s, setup {tm.get('setup_seconds', 0):.0f} s, load {tm['load_seconds']:.1f} s"
+    )
     return "\n".join(lines)
