@@ -172,28 +172,8 @@ def _cmd_infer(args: argparse.Namespace) -> int:
 
     todo = [(t, lv) for t in tasks for lv in levels]
     for task, level in tqdm(todo, desc="infer", disable=len(todo) < 3, file=sys.stderr):
-        try:
-            lang = task_language(
-                task,
-                level,
-                args.backend,
-                cache=Path(args.cache) if args.cache else None,
-                refresh=args.refresh,
-                backend_kwargs=kwargs,
-                generate=False,
-            )
-        except LlitError as e:
-            if "no cached" not in str(e) or "different prompt" in str(e):
-                raise
-            lang = task_language(
-                task,
-                level,
-                args.backend,
-                cache=Path(args.cache) if args.cache else None,
-                refresh=args.refresh,
-                backend_kwargs=kwargs,
-                llm=backend(),
-            )
+        cache = Path(args.cache) if args.cache else None
+        lang = task_language(task, level, args.backend, cache=cache, refresh=args.refresh, backend_kwargs=kwargs, llm=backend)
         if len(todo) >= 3 and not args.show:
             continue
         print(f"# {task} ({level} descriptions, {lang.provenance['content'].get('backend')}: {lang.provenance['content'].get('model')})")

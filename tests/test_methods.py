@@ -98,3 +98,22 @@ def test_agem_projects_conflicting_gradients(setup):
         p.grad = r.clone()
     m.before_step()
     assert all(torch.allclose(p.grad, r) for p, r in zip(m.trainable_parameters(), g_ref))
+
+
+def test_l2m_freezes_the_backbone_after_the_first_task(setup):
+    datas, make = setup
+    m = make("l2m", pool_size=5, backbone="first-task")
+    m.begin_task(0, datas[0], 3)
+    before = [p.detach().clone() for p in m.model.parameters()]
+    for _ in range(3):
+        m.train_step()
+    assert any(not torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # task 0 trains the backbone
+    used0 = set(m.last_selection.tolist())
+    m.begin_task(1, datas[1], 3)
+    before = [p.detach().clone() for p in m.model.parameters()]
+    keys_before = m.pool.keys.detach().clone()
+    for _ in range(3):
+        m.train_step()
+    assert all(torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # frozen, head and embeddings included
+    assert not torch.equal(keys_before, m.pool.keys)
+    assert not (set(m.last_selection.tolist()) & used0)  # the count penalty sends task 1 to fresh keys

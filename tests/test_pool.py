@@ -1,6 +1,5 @@
 """The modulation pool, point by point against L2M's mechanics (reference/algo_anchors.md §1.1)."""
 
-import pytest
 import torch
 
 from llit_bench.models import DecisionTransformer, DTConfig
@@ -81,40 +80,3 @@ def test_keys_learn_only_from_pull_and_modulators_only_from_the_action_loss():
     pool.zero_grad()
     (-0.5 * sim.mean()).backward()
     assert pool.keys.grad is not None and pool.keys.grad[idx].abs().sum() > 0 and pool.l_v.grad is None
-
-
-@pytest.mark.parametrize("backbone", ["first-task"])
-def test_l2m_freezes_the_backbone_after_the_first_task(backbone, smoke_datasets, monkeypatch):
-    from llit_bench.data import SequenceDims, StateNormalizer, load_task_data
-    from llit_bench.methods import TrainConfig, method_class
-    from llit_bench.tasks import get_task
-
-    root, _ = smoke_datasets
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
-    datas = [
-        load_task_data(get_task(t), f"llit/metaworld/{t.split('/')[1]}/expert-v0")
-        for t in ("metaworld/faucet-close-v3", "metaworld/window-close-v3")
-    ]
-    dims = SequenceDims(obs_dim=39, act_dim=4, max_timestep=200)
-    norm = StateNormalizer.fit(datas[0].observations, 39)
-    m = method_class("l2m")(
-        TrainConfig(batch_size=8, amp="off", extra={"pool_size": 5, "backbone": backbone}),
-        DTConfig(39, 4, n_layer=1, max_timestep=200),
-        dims,
-        norm,
-        seed=0,
-    )
-    m.begin_task(0, datas[0], 3)
-    before = [p.detach().clone() for p in m.model.parameters()]
-    for _ in range(3):
-        m.train_step()
-    assert any(not torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # task 0 trains the backbone
-    used0 = set(m.last_selection.tolist())
-    m.begin_task(1, datas[1], 3)
-    before = [p.detach().clone() for p in m.model.parameters()]
-    keys_before = m.pool.keys.detach().clone()
-    for _ in range(3):
-        m.train_step()
-    assert all(torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # frozen, head and embeddings included
-    assert not torch.equal(keys_before, m.pool.keys)
-    assert not (set(m.last_selection.tolist()) & used0)  # the count penalty sends task 1 to fresh keys

@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from importlib import resources
@@ -172,9 +173,12 @@ def task_language(
     refresh: bool = False,
     backend_kwargs: dict | None = None,
     generate: bool = True,
-    llm: Backend | None = None,
+    llm: Callable[[], Backend] | None = None,
 ) -> TaskLanguage:
-    """Content and tips of a task: from the cache when its prompt hash matches, else from the backend."""
+    """Content and tips of a task: from the cache when its prompt hash matches, else from the backend.
+
+    `llm`, if given, is called (once, and only when an answer is missing) for the backend to use, so
+    a caller looping over tasks can load one model for all of them and none when the cache serves."""
     card = get_task(task_id)
     kwargs = backend_kwargs or {}
     model = LOCAL_MODEL if backend == "local" else (kwargs.get("model") or os.environ.get("LLIT_OPENAI_MODEL") or "")
@@ -183,7 +187,7 @@ def task_language(
     )
     write_to = cache or user_cache_path()
     paths = [write_to] if cache else [SHIPPED_CACHE, write_to]
-    loaded: list[Backend] = [llm] if llm is not None else []
+    loaded: list[Backend] = []
     answers, provenance = {}, {}
     for kind in ("content", "tips"):
         messages = prompt(kind, card, level, answers.get("content"))
@@ -208,7 +212,7 @@ def task_language(
                 raise LlitError(f"no cached {kind} for {card.id} ({level}, {model})")
             try:
                 if not loaded:
-                    loaded.append(make_backend(backend, **kwargs))
+                    loaded.append(llm() if llm is not None else make_backend(backend, **kwargs))
                 raw = loaded[0].chat(messages)
             except LlitError as e:
                 raise LlitError(

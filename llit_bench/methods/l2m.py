@@ -18,7 +18,7 @@ import torch.nn.functional as F
 
 from ..data.windows import concat_batches, sample_windows
 from ..errors import LlitError
-from ..models.dt import configure_optimizer
+from ..models.dt import configure_optimizer, dt_loss
 from ..models.pool import ModulationPool, state_query
 from .base import Method
 
@@ -155,8 +155,6 @@ class L2M(Method):
             )
             with self.autocast():
                 pred, _ = self.model(batch.states, batch.actions, batch.rtg, batch.timesteps)
-            from ..models.dt import dt_loss
-
             loss = dt_loss(pred, batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()

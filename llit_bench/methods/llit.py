@@ -63,10 +63,10 @@ class LLIT(L2M):
         from ..language.grounding import embed, ground
 
         super().begin_sequence(datas)
-        self.cards = list({d.card.id: d.card for d in datas}.values())
+        # L2M keeps each task's data once (sequence_datas); LLIT reads it only to measure the ARM on
+        # held-out episodes of tasks already seen, never to train ahead of time
+        self.cards = [d.card for d in self.sequence_datas]
         self.task_ids = [c.id for c in self.cards]
-        # kept only to measure the ARM on held-out episodes of tasks already seen; never trained on ahead of time
-        self.datas_by_task = {self.task_ids.index(d.card.id): d for d in datas}
         level, S = self.extra["level"], self.dims.obs_dim
         self.language = [task_language(c.id, level, self.extra["language_backend"]) for c in self.cards]
         self.content_emb = torch.from_numpy(embed([lang.content for lang in self.language]))  # (T, 384), unit norm
@@ -140,7 +140,7 @@ class LLIT(L2M):
     def _report(self) -> dict:
         out = {"after_task": self.task, "held_out_spearman": {}}
         for k in self.seen:
-            data = self.datas_by_task[k]
+            data = self.sequence_datas[k]
             _, held = self._split(data)
             phi = self._potential(dataclasses.replace(data, observations=data.observations[held]), k)
             out["held_out_spearman"][self.task_ids[k]] = round(spearman(phi, data.rtg[held]), 4)
