@@ -117,3 +117,17 @@ def test_l2m_freezes_the_backbone_after_the_first_task(setup):
     assert all(torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # frozen, head and embeddings included
     assert not torch.equal(keys_before, m.pool.keys)
     assert not (set(m.last_selection.tolist()) & used0)  # the count penalty sends task 1 to fresh keys
+
+
+def test_l2m_trains_the_pool_at_its_own_learning_rate_under_warm_up(setup):
+    datas, make = setup
+    m = make("l2m", pool_size=5, pool_lr_scale=30.0)
+    m.begin_task(1, datas[1], 10)  # frozen backbone: only the pool is in the optimiser
+    pool_ids = {id(p) for p in m.pool.parameters()}
+    m.train_step()
+    base = m.train_cfg.lr / m.train_cfg.warmup_steps  # first warm-up step
+    for g in m.optimizer.param_groups:
+        if g["params"] and id(g["params"][0]) in pool_ids:
+            assert g["lr"] == pytest.approx(30.0 * base)
+            assert g["weight_decay"] == 0.0
+    assert any(g["params"] and id(g["params"][0]) in pool_ids for g in m.optimizer.param_groups)

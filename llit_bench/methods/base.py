@@ -93,7 +93,7 @@ class Method:
         self.model.train()
         lr = self.train_cfg.lr * min(1.0, (self.steps_in_task + 1) / max(1, self.train_cfg.warmup_steps))
         for g in self.optimizer.param_groups:
-            g["lr"] = lr
+            g["lr"] = lr * g.get("lr_scale", 1.0)
         batch = self.sample()
         with self.autocast():
             pred, tokens = self.forward(batch)

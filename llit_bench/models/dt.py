@@ -217,13 +217,24 @@ def predicted_actions(pred: torch.Tensor, act_mask: torch.Tensor, discrete: torc
     return torch.where(discrete[:, None], onehot, cont)
 
 
-def configure_optimizer(params, lr: float, weight_decay: float, betas=(0.9, 0.999), no_decay=()) -> torch.optim.AdamW:
-    """AdamW with decay only on matrices (nanoGPT), never on `no_decay`; fused kernel where this torch build has one."""
+def configure_optimizer(
+    params, lr: float, weight_decay: float, betas=(0.9, 0.999), no_decay=(), no_decay_lr_scale: float = 1.0
+) -> torch.optim.AdamW:
+    """AdamW with decay only on matrices (nanoGPT), never on `no_decay`; fused kernel where this torch build has one.
+
+    `no_decay` parameters form their own group whose learning rate is `no_decay_lr_scale` × `lr`
+    (the group's "lr_scale", which `Method.train_step` honours under warm-up)."""
     params = [p for p in params if p.requires_grad]
     exempt = {id(p) for p in no_decay}
     groups = [
         {"params": [p for p in params if p.dim() >= 2 and id(p) not in exempt], "weight_decay": weight_decay},
-        {"params": [p for p in params if p.dim() < 2 or id(p) in exempt], "weight_decay": 0.0},
+        {"params": [p for p in params if p.dim() < 2 and id(p) not in exempt], "weight_decay": 0.0},
+        {
+            "params": [p for p in params if id(p) in exempt],
+            "weight_decay": 0.0,
+            "lr_scale": no_decay_lr_scale,
+            "lr": lr * no_decay_lr_scale,
+        },
     ]
     kwargs = {}
     if "fused" in inspect.signature(torch.optim.AdamW).parameters:
