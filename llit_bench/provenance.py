@@ -49,7 +49,7 @@ def git_revision() -> str | None:
 
 
 def hardware() -> dict[str, Any]:
-    """CPU model and count; enough to tell two machines apart in a result."""
+    """CPU model and count, and torch's intra-op threads (a float reduction's order can depend on them)."""
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -58,7 +58,9 @@ def hardware() -> dict[str, Any]:
                 break
     except OSError:
         pass
-    return {"cpu": cpu, "cpu_count": os.cpu_count(), "platform": platform.platform()}
+    import torch
+
+    return {"cpu": cpu, "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(), "platform": platform.platform()}
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:

@@ -59,6 +59,11 @@ def verify(
         raise LlitError(f"{path}: no run with seed {seed}; it has {sorted(runs)}")
     recorded = runs[seed]
     rc = recorded["run_config"]
+    threads = recorded.get("hardware", {}).get("torch_threads")
+    if threads:  # the run's float reductions split over this many threads; rerun with the same
+        import torch
+
+        torch.set_num_threads(int(threads))
     with tempfile.TemporaryDirectory() as tmp:
         cfg = RunConfig(
             method=rc["method"],
