@@ -98,16 +98,21 @@ def _cmd_experts(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from .protocol import RunConfig, run, summary_table
-
+def _coefficients(pairs: list[str] | None) -> dict:
     extra = {}
-    for kv in args.set or []:
+    for kv in pairs or []:
         key, _, value = kv.partition("=")
         try:
             extra[key] = json.loads(value)
         except ValueError:
             raise LlitError(f"--set {kv!r}: expected key=<json value>, e.g. --set coef=100") from None
+    return extra
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .protocol import RunConfig, run, summary_table
+
+    extra = _coefficients(args.set)
     cfg = RunConfig(
         method=args.method,
         sequence=args.sequence,
@@ -130,6 +135,38 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(summary_table(result))
     print(f"result: {cfg.run_dir() / 'result.json'}")
     return 0
+
+
+def _cmd_grid(args: argparse.Namespace) -> int:
+    from .protocol import RunConfig
+    from .protocol.grid import GridConfig, grid_table, run_grid
+
+    def ints(text: str) -> list[int]:
+        try:
+            return [int(x) for x in text.split(",")]
+        except ValueError:
+            raise LlitError(f"--seeds {text!r}: expected comma-separated integers, e.g. --seeds 0,1,2") from None
+
+    methods = [m for m in args.methods.split(",") if m]
+    from .methods import method_class
+
+    for m in methods:  # fail before the first run, not after an hour
+        method_class(m)
+    base = RunConfig(
+        method=methods[0] if methods else "",
+        sequence=args.sequence,
+        out=args.out,
+        root=args.root,
+        manifest_dir=args.manifest_dir,
+        eval_workers=args.eval_workers,
+        progress=not args.no_progress,
+        extra=_coefficients(args.set),
+    )
+    cfg = GridConfig(methods, ints(args.seeds), args.sequence, args.protocol, base, args.pack, args.submitter, args.code)
+    rows = run_grid(cfg)
+    print(grid_table(rows))
+    failed = [r for r in rows if r["status"] == "failed"]
+    return 1 if failed else 0
 
 
 def _cmd_methods(args: argparse.Namespace) -> int:
@@ -279,6 +316,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a method coefficient (JSON value)")
     p.add_argument("--max-steps", type=int, help=argparse.SUPPRESS)
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("grid", help="run methods × seeds on one sequence and protocol, skipping finished runs; pack submissions")
+    p.add_argument("--methods", required=True, help="comma-separated, e.g. finetune,l2m,llit")
+    p.add_argument("--seeds", default="0,1,2", help="comma-separated (default 0,1,2)")
+    p.add_argument("--sequence", required=True)
+    p.add_argument("--protocol", default="lite")
+    p.add_argument("--out", default="runs", help="results root (default ./runs)")
+    p.add_argument("--root", help="Minari datasets root")
+    p.add_argument("--manifest-dir", default="datasets")
+    p.add_argument("--eval-workers", type=int, default=2)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a coefficient of every method (JSON value)")
+    p.add_argument("--pack", metavar="DIR", help="pack each method whose seeds all finished into DIR/<method>-<sequence>-<protocol>.json")
+    p.add_argument("--submitter", default="llit-bench developers", help="for --pack")
+    p.add_argument("--code", default="https://github.com/llit-bench/llit-bench", help="for --pack")
+    p.set_defaults(func=_cmd_grid)
 
     p = sub.add_parser("infer", help="task content and tips from the LLM (cached), and their grounding")
     p.add_argument("--task", nargs="+", help="task ids")

@@ -2,34 +2,56 @@
 
 import copy
 import json
+from dataclasses import replace
 
 import pytest
 
-from llit_bench.leaderboard import build, pack, submission_problems, validate_file, verify
-from llit_bench.protocol import RunConfig, compute_metrics, run
+from llit_bench.leaderboard import build, submission_problems, validate_file, verify
+from llit_bench.protocol import RunConfig, compute_metrics
+from llit_bench.protocol.grid import GridConfig, grid_table, run_grid
 
 from .conftest import run_cli
 
 
 @pytest.fixture(scope="module")
-def submission(smoke_datasets, tmp_path_factory):
+def grid(smoke_datasets, tmp_path_factory):
+    """Three finetune seeds on the smoke sequence, made by the grid runner, which packs them."""
     root, manifest = smoke_datasets
-    out = tmp_path_factory.mktemp("lb-runs")
-    files = []
-    for seed in (0, 1, 2):
-        cfg = RunConfig(
-            method="finetune",
-            sequence="smoke",
-            protocol="smoke",
-            seed=seed,
-            out=str(out),
-            root=str(root),
-            manifest_dir=str(manifest.parent),
-            progress=False,
-        )
-        run(cfg)
-        files.append(cfg.run_dir() / "result.json")
-    return pack(files, "tests", "https://example.org/code"), manifest.parent, root
+    base = RunConfig(
+        method="finetune",
+        sequence="smoke",
+        out=str(tmp_path_factory.mktemp("lb-runs")),
+        root=str(root),
+        manifest_dir=str(manifest.parent),
+        progress=False,
+    )
+    packs = tmp_path_factory.mktemp("packs")
+    cfg = GridConfig(
+        ["finetune"], [0, 1, 2], "smoke", "smoke", base, pack_dir=str(packs), submitter="tests", code="https://example.org/code"
+    )
+    return cfg, run_grid(cfg, log=lambda msg: None), packs
+
+
+@pytest.fixture(scope="module")
+def submission(grid, smoke_datasets):
+    root, manifest = smoke_datasets
+    _, _, packs = grid
+    return json.loads((packs / "finetune-smoke-smoke.json").read_text()), manifest.parent, root
+
+
+def test_grid_skips_finished_runs_and_goes_on_after_a_failure(grid):
+    cfg, rows, _ = grid
+    assert [(r["method"], r["seed"], r["status"]) for r in rows] == [("finetune", s, "done") for s in (0, 1, 2)]
+    again = run_grid(cfg, log=lambda msg: None)
+    assert [r["status"] for r in again] == ["skipped (finished)"] * 3
+    assert [r["P"] for r in again] == [r["P"] for r in rows]
+    assert "finetune        3 seeds  P " in grid_table(again)
+    bad = GridConfig(["l2m", "finetune"], [0], "smoke", "smoke", replace(cfg.base, extra={"backbone": "bogus"}))
+    log = []
+    rows = run_grid(bad, log=log.append)
+    assert rows[0]["status"] == "failed" and "backbone must be first-task or pretrain" in rows[0]["error"]
+    assert rows[1]["status"] == "skipped (finished)"  # the grid went on
+    assert any("l2m seed 0: failed" in line for line in log)
 
 
 def _write(tmp_path, doc, name="sub.json"):
