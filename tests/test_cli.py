@@ -19,7 +19,10 @@ from .conftest import run_cli
         (["collect", "--dataset", "nobody/nothing-v0"], "no local Minari dataset 'nobody/nothing-v0'"),
         (["datasets", "verify", "--manifest-dir", "/nonexistent"], "no manifests in /nonexistent"),
         (["grid", "--methods", "finetune,fintune", "--sequence", "smoke"], "unknown method 'fintune'"),
-        (["grid", "--methods", "finetune", "--seeds", "0,one", "--sequence", "smoke"], "--seeds '0,one': expected comma-separated integers"),
+        (
+            ["grid", "--methods", "finetune", "--seeds", "0,one", "--sequence", "smoke"],
+            "--seeds '0,one': expected comma-separated integers",
+        ),
     ],
 )
 def test_bad_input_gives_one_line_error(args, message, minari_root):
