@@ -7,10 +7,10 @@ The pool's mechanics are in `llit_bench/models/pool.py`. What trains when:
   `pretrain_sequence` (default mt40, the MT50 tasks outside cw10, as L2M pre-trains on MT40),
   then only the pool trains, on every task.
 When the backbone is frozen, so are its embeddings and action head (L2M's `freeze()`).
-The pool trains at `pool_lr_scale` × the learning rate. L2M uses 10× (1e-3 against 1e-4 for fine-tuning).
-On the first three cw10 tasks under lite (seed 0), 10× learned nothing after the first task
-(faucet-close 0.0). 30× learned faucet-close to 1.0. The (IA)^3 vectors are multiplicative around 1
-and have only 1k steps per task here, so the default is 30×.
+The pool trains at `pool_lr_scale` × the learning rate; the default is L2M's 10× (1e-3 against
+1e-4 for fine-tuning), and every committed l2m/llit result used it. On the first three cw10 tasks
+under lite (seed 0) 30× did better (faucet-close 0.0 → 1.0, P 0.13 → 0.67) but has not been run on
+cw10; changing the default invalidates the committed results.
 It knows only the observation window, never the task (no task index).
 """
 

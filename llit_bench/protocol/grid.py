@@ -86,7 +86,7 @@ def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
             mine = [r for r in rows if r["method"] == method and "P" in r]
             if len(mine) == len(cfg.seeds):
                 sub = pack([Path(r["result"]) for r in mine], cfg.submitter, cfg.code)
-                problems = submission_problems(sub, (cfg.base or rc).manifest_dir)
+                problems = submission_problems(sub, rc.manifest_dir)
                 out = Path(cfg.pack_dir) / f"{method}-{cfg.sequence}-{cfg.protocol}.json"
                 if problems:
                     log(f"{method}: not packed: {problems[0]}")
