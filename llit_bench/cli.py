@@ -242,7 +242,9 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
             bad += bool(problems)
         return 1 if bad else 0
     if args.action == "build":
-        for path in lb.build(Path(args.submissions), Path(args.out), args.manifest_dir, html_page=args.html):
+        for path in lb.build(
+            Path(args.submissions), Path(args.out), args.manifest_dir, html_page=args.html, references=Path(args.references)
+        ):
             print(path)
         return 0
     if args.action == "pack":
@@ -357,6 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--submissions", default="leaderboards/submissions", help="build: where the submissions are")
     p.add_argument("--out", default="leaderboards", help="build: where the boards go")
     p.add_argument("--html", action="store_true", help="build: an HTML page as well")
+    p.add_argument("--references", default="leaderboards/references", help="build: single-task results for forward transfer")
     p.add_argument("-o", "--output", help="pack: the submission file to write")
     p.add_argument("--submitter", default="llit-bench developers", help="pack: who submits")
     p.add_argument("--code", default="https://github.com/llit-bench/llit-bench", help="pack: link to the code that made the runs")

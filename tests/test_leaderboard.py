@@ -4,8 +4,10 @@ import copy
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
+from llit_bench.errors import LlitError
 from llit_bench.leaderboard import build, submission_problems, validate_file, verify
 from llit_bench.protocol import RunConfig, compute_metrics
 from llit_bench.protocol.grid import GridConfig, grid_table, run_grid
@@ -136,7 +138,7 @@ def test_committed_boards_rebuild_byte_for_byte(tmp_path):
     subs = repo / "leaderboards" / "submissions"
     if not any(subs.glob("*.json")):
         pytest.skip("no committed submissions")
-    written = build(subs, tmp_path, repo / "datasets", html_page=True)
+    written = build(subs, tmp_path, repo / "datasets", html_page=True, references=repo / "leaderboards" / "references")
     assert written
     for path in written:
         committed = repo / "leaderboards" / path.name
@@ -147,3 +149,50 @@ def test_committed_boards_rebuild_byte_for_byte(tmp_path):
             assert mpimg.imread(path).shape == mpimg.imread(committed).shape
         else:
             assert path.read_bytes() == committed.read_bytes(), f"{committed} differs from a fresh build"
+
+
+def _single_task_reference(run: dict, column: int, success: list[float]) -> dict:
+    """A single-task result made from one column of a smoke run, with a chosen success curve."""
+    ref = copy.deepcopy(run)
+    task = ref["sequence"]["tasks"][column]
+    ref["sequence"] = {"name": f"single-{task.split('/')[1]}", "tasks": [task]}
+    ref["datasets"] = [ref["datasets"][column]]
+    steps = [20, 40]  # smoke: δ = 40, an evaluation every 20 steps
+    ref["success_matrix"] = {"steps": steps, "tasks": [task], "success": [[x] for x in success]}
+    ref["returns_matrix"] = [[0.0] for _ in steps]
+    ref["metrics"] = compute_metrics(ref["success_matrix"]["success"], steps, ref["protocol"]["spec"]["steps_per_task"])
+    return ref
+
+
+def test_forward_transfer_against_single_task_references(submission, tmp_path):
+    from llit_bench.protocol.transfer import forward_transfer_of, load_references
+
+    sub, manifests, _ = submission
+    run = copy.deepcopy(sub["runs"][0])
+    run["success_matrix"]["success"] = [[0.5, 0.0], [1.0, 0.0], [1.0, 0.5], [1.0, 1.0]]  # steps 20, 40, 60, 80
+    run["metrics"] = compute_metrics(run["success_matrix"]["success"], run["success_matrix"]["steps"], 40)
+    refs = tmp_path / "refs"
+    refs.mkdir()
+    _write(refs, _single_task_reference(run, 0, [0.0, 0.5]), "a.json")  # AUC^b 0.25
+    _write(refs, _single_task_reference(run, 1, [0.5, 1.0]), "b.json")  # AUC^b 0.75
+    table = load_references(refs, manifests)
+    assert table == {("smoke", 1, "metaworld/faucet-close-v3"): 0.25, ("smoke", 1, "metaworld/window-close-v3"): 0.75}
+    # task 0: AUC 0.75 → (0.75 − 0.25) / 0.75 = 2/3; task 1: AUC 0.75 → (0.75 − 0.75) / 0.25 = 0
+    assert forward_transfer_of(run, table) == pytest.approx((2 / 3 + 0.0) / 2)
+    joint = copy.deepcopy(run)
+    joint["method"]["joint"] = True
+    assert forward_transfer_of(joint, table) is None
+    assert forward_transfer_of(run, {k: v for k, v in table.items() if "window" not in k[2]}) is None  # a task without a reference
+    # the board shows FT with references and "–" without
+    subs = tmp_path / "subs"
+    subs.mkdir()
+    _write(subs, sub, "finetune.json")
+    with_refs = build(subs, tmp_path / "with", manifests, references=refs)[0].read_text()
+    without = build(subs, tmp_path / "without", manifests)[0].read_text()
+    row = lambda md: next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")  # noqa: E731
+    expected = np.mean([forward_transfer_of(r, table) for r in sub["runs"]])
+    assert row(with_refs)[4].startswith(f"{expected:.3f} ± ") and row(without)[4] == "–"
+    # a reference that is not a single-task run is refused by path
+    _write(refs, run, "c.json")
+    with pytest.raises(LlitError, match=r"c\.json: a forward-transfer reference is a single-task run"):
+        load_references(refs, manifests)

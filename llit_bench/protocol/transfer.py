@@ -1,0 +1,71 @@
+"""Forward transfer (Continual World) of a continual run against single-task reference runs.
+
+A reference for task T under protocol p is the result of
+`llit-bench run --method finetune --sequence single-<T> --protocol p`: the same learner trained
+from scratch on T alone, for the same δ, evaluated on the same schedule. Its AUC is the mean
+success over its evaluations in (0, δ]; with several seeds, the mean over seeds.
+
+FT_i = (AUC_i − AUC_i^b) / (1 − AUC_i^b), where AUC_i is the continual run's mean success on task i
+over task i's own window; FT_i = 0 where the reference is already at 1 (Continual World's
+convention would divide by zero). FT is the mean over tasks, and is defined only when every task
+of the sequence has a reference under the same protocol id and version. Joint (multitask)
+training has no per-task window, so it has no FT.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LlitError
+from .metrics import forward_transfer
+
+ReferenceKey = tuple[str, int, str]  # (protocol id, protocol version, task id)
+
+
+def reference_auc(result: dict) -> tuple[ReferenceKey, float]:
+    """The key and AUC of one single-task result; refuses anything else."""
+    tasks = result["sequence"]["tasks"]
+    if len(tasks) != 1 or result["method"].get("joint"):
+        raise LlitError(f"a forward-transfer reference is a single-task run; this one is {result['sequence']['name']} ({len(tasks)} tasks)")
+    spec = result["protocol"]["spec"]
+    steps = np.asarray(result["success_matrix"]["steps"])
+    success = np.asarray(result["success_matrix"]["success"], dtype=float)
+    window = (steps > 0) & (steps <= spec["steps_per_task"])
+    if not window.any():
+        raise LlitError(f"reference {result['sequence']['name']} has no evaluation in (0, {spec['steps_per_task']}]")
+    return (result["protocol"]["id"], int(result["protocol"]["version"]), tasks[0]), float(success[window, 0].mean())
+
+
+def load_references(directory: str | Path, manifest_dir: str | Path = "datasets") -> dict[ReferenceKey, float]:
+    """AUC per (protocol, version, task) from every valid `*.json` result under `directory` (mean over seeds)."""
+    from ..leaderboard.validate import read_json, result_problems
+
+    aucs: dict[ReferenceKey, list[float]] = {}
+    for path in sorted(Path(directory).glob("**/*.json")):
+        result = read_json(path)
+        problems = result_problems(result, manifest_dir)
+        if problems:
+            raise LlitError(f"{path}: {problems[0]} (a forward-transfer reference must validate)")
+        try:
+            key, auc = reference_auc(result)
+        except LlitError as e:
+            raise LlitError(f"{path}: {e}") from None
+        aucs.setdefault(key, []).append(auc)
+    return {k: float(np.mean(v)) for k, v in aucs.items()}
+
+
+def forward_transfer_of(result: dict, references: dict[ReferenceKey, float]) -> float | None:
+    """FT of one run, or None where it is undefined (joint training, or a task without a reference)."""
+    if result["method"].get("joint"):
+        return None
+    proto = (result["protocol"]["id"], int(result["protocol"]["version"]))
+    try:
+        ref = np.array([references[(*proto, t)] for t in result["sequence"]["tasks"]])
+    except KeyError:
+        return None
+    sm = result["success_matrix"]
+    return forward_transfer(
+        np.asarray(sm["success"], dtype=float), np.asarray(sm["steps"]), result["protocol"]["spec"]["steps_per_task"], ref
+    )
