@@ -341,7 +341,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--all", action="store_true", help="every registered task")
     p.add_argument("--level", default="task", choices=["space", "task", "both"], help="description level (default task)")
     p.add_argument(
-        "--backend", default="local", choices=["local", "openai"], help="local: the embedded SmolLM2-135M; openai: a compatible server"
+        "--backend",
+        default="local",
+        choices=["local", "openai", "human"],
+        help="local: the embedded SmolLM2-135M; openai: a compatible server; human: the hand-written text (cw10, task level)",
     )
     p.add_argument("--base-url", help="openai backend: server URL, e.g. http://localhost:11434/v1 (or LLIT_OPENAI_BASE_URL)")
     p.add_argument("--model", help="openai backend: model name (or LLIT_OPENAI_MODEL); key from LLIT_OPENAI_API_KEY")

@@ -149,6 +149,24 @@ def test_shipped_cache_covers_every_task_at_both_levels_with_todays_prompts():
             assert lang.provenance["content"]["backend"] == "local"
 
 
+def test_human_text_covers_cw10_and_every_tip_grounds_somewhere():
+    from llit_bench.language.grounding import ground, split_tips
+    from llit_bench.tasks import get_sequence
+
+    for task in get_sequence("cw10"):
+        lang = task_language(task, "task", "human")
+        assert lang.provenance["tips"]["backend"] == "human" and len(lang.tips.splitlines()) == 3, task
+        assert lang.content != task_language(task, "task", "local", cache=SHIPPED_CACHE, generate=False).content
+        subs, g = split_tips(lang.tips), ground(get_task(task), "task", lang.tips)
+        bound = {subs[b] for b in g.bound if b is not None}
+        for line in lang.tips.splitlines():  # every tip binds to at least one observation dimension
+            assert any(part in bound for part in split_tips(line)), (task, line)
+    with pytest.raises(
+        LlitError, match=r"no human-written content for metaworld/drawer-open-v3 at the task level .*language_backend=local"
+    ):
+        task_language("metaworld/drawer-open-v3", "task", "human")
+
+
 def test_grounding_binds_dimensions_to_the_tip_about_them():
     from llit_bench.language.grounding import NULL, ground, split_tips
 

@@ -48,7 +48,10 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
         lang = result["method"]["config"]["language"]
         assert lang["level"] == "task" and set(lang["tasks"]) == set(result["sequence"]["tasks"])
         prov = lang["tasks"]["metaworld/faucet-close-v3"]["provenance"]["tips"]
-        assert prov["backend"] == "local" and len(prov["prompt_hash"]) == 16
+        if method == "llit-human":
+            assert prov["backend"] == "human" and lang["tasks"]["metaworld/faucet-close-v3"]["content"].startswith("The robot pushes")
+        else:
+            assert prov["backend"] == "local" and len(prov["prompt_hash"]) == 16
         arm = result["method"]["diagnostics"].get("arm_rank_correlation")
         assert (arm is None) == (method == "llit-no-arm")
         if arm:

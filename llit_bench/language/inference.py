@@ -9,6 +9,10 @@ hash of the exact prompt and decoding settings; an entry whose hash differs from
 is refused, not used. The package ships `cache.json`, made by the embedded model for every
 registered task at both levels; new answers go to the user cache (LLIT_LANGUAGE_CACHE, default
 ~/.cache/llit-bench/language.json) or to --cache.
+
+A second source, `human` (backend "human"): content and tips written by hand in `human.json`, in
+the same format, with provenance `human`; no prompt, so no prompt hash. It covers cw10 at the
+`task` level, so a run can show what the LLM adds over human text and over no language.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from .backends import LOCAL_MODEL, MAX_NEW_TOKENS, Backend, make_backend
 CACHE_SCHEMA_VERSION = 1
 LEVELS = ("space", "task")
 SHIPPED_CACHE = Path(str(resources.files("llit_bench.language").joinpath("cache.json")))
+HUMAN_TEXT = Path(str(resources.files("llit_bench.language").joinpath("human.json")))
 
 
 @dataclass(frozen=True)
@@ -180,6 +185,8 @@ def task_language(
     `llm`, if given, is called (once, and only when an answer is missing) for the backend to use, so
     a caller looping over tasks can load one model for all of them and none when the cache serves."""
     card = get_task(task_id)
+    if backend == "human":
+        return human_language(card.id, level)
     kwargs = backend_kwargs or {}
     model = LOCAL_MODEL if backend == "local" else (kwargs.get("model") or os.environ.get("LLIT_OPENAI_MODEL") or "")
     decoding = (
@@ -227,6 +234,23 @@ def task_language(
             provenance[kind] = prov | {"cache": str(write_to)}
         answers[kind] = text
     return TaskLanguage(card.id, level, answers["content"], answers["tips"], provenance)
+
+
+def human_language(task_id: str, level: str = "task") -> TaskLanguage:
+    """The hand-written content and tips of a task (`human.json`)."""
+    entries = read_cache(HUMAN_TEXT)
+    answers, provenance = {}, {}
+    for kind in ("content", "tips"):
+        entry = entries.get(f"human|{task_id}|{level}|{kind}")
+        if entry is None:
+            covered = sorted({k.split("|")[1] for k in entries if k.split("|")[2] == level})
+            raise LlitError(
+                f"no human-written {kind} for {task_id} at the {level} level (human.json covers {len(covered)} tasks at this level"
+                f"{': ' + ', '.join(covered) if covered else ''}); use language_backend=local for the LLM's text"
+            )
+        answers[kind] = entry["text"]
+        provenance[kind] = entry["provenance"] | {"cache": str(HUMAN_TEXT)}
+    return TaskLanguage(task_id, level, answers["content"], answers["tips"], provenance)
 
 
 def as_dict(lang: TaskLanguage) -> dict:

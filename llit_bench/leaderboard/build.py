@@ -50,7 +50,9 @@ def summarise(sub: dict, references: dict | None = None) -> dict:
     if first["method"]["joint"]:
         marks.append("joint")
     if first["method"].get("uses_language"):
-        marks.append(f"language ({first['method']['config'].get('language', {}).get('level', '?')} level)")
+        lang = first["method"]["config"].get("language", {})
+        sources = sorted({t["provenance"]["content"].get("backend", "?") for t in lang.get("tasks", {}).values()}) or ["?"]
+        marks.append(f"language ({lang.get('level', '?')} level, {'/'.join(sources)})")
     row["marks"] = ", ".join(marks)
     row["hardware"] = first["hardware"].get("cpu", "?")
     row["verified"] = "yes" if sub.get("verified", {}).get("passed") else "no"

@@ -19,6 +19,7 @@ METHODS: dict[str, str] = {
     "llit": "llit_bench.methods.llit:LLIT",
     "llit-no-arm": "llit_bench.methods.llit:LLITNoARM",
     "llit-no-lang": "llit_bench.methods.llit:LLITNoLang",
+    "llit-human": "llit_bench.methods.llit:LLITHuman",
 }
 
 

@@ -15,7 +15,8 @@ Meta-World task has the same text, so language cannot tell them apart.
   RTG'_t = RTG_t + λ (Φ(s_last) − Φ(s_t)), and evaluation decrements the RTG by the same shaped
   reward. After each task, the rank correlation of R_a(s_t) with the true RTG_t on the held-out
   episodes of every task seen so far is recorded.
-Ablations: `llit-no-arm` (λ = 0, no ARM), `llit-no-lang` (state query only, ARM kept).
+Ablations: `llit-no-arm` (λ = 0, no ARM), `llit-no-lang` (state query only, ARM kept), `llit-human`
+(hand-written content and tips instead of the LLM's).
 """
 
 from __future__ import annotations
@@ -213,6 +214,13 @@ class LLITNoARM(LLIT):
 
     name = "llit-no-arm"
     defaults = LLIT.defaults | {"arm": False, "lam": 0.0}
+
+
+class LLITHuman(LLIT):
+    """LLIT with hand-written content and tips (`language/human.json`, cw10 at the task level) instead of the LLM's."""
+
+    name = "llit-human"
+    defaults = LLIT.defaults | {"language_backend": "human"}
 
 
 class LLITNoLang(LLIT):
