@@ -2,6 +2,7 @@
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from llit_bench.data import SequenceDims, StateNormalizer, load_task_data
 from llit_bench.methods import TrainConfig, method_class
@@ -131,3 +132,29 @@ def test_l2m_trains_the_pool_at_its_own_learning_rate_under_warm_up(setup):
             assert g["lr"] == pytest.approx(30.0 * base)
             assert g["weight_decay"] == 0.0
     assert any(g["params"] and id(g["params"][0]) in pool_ids for g in m.optimizer.param_groups)
+
+
+def test_llit_arm_memory_keeps_earlier_tasks_fit(setup):
+    """With arm_memory, the ARM keeps states of earlier tasks and half its batch replays them: after
+    task 1 it fits task 0's memorised returns better than the ARM without memory does."""
+    datas, make = setup
+
+    def after_two_tasks(memory):
+        m = make("llit", pool_size=5, arm_steps=150, arm_batch=32, arm_memory=memory)
+        m.begin_sequence(datas)
+        m.begin_task(0, datas[0], 3)
+        m.begin_task(1, datas[1], 3)
+        return m
+
+    with_mem, without = after_two_tasks(40), after_two_tasks(0)
+    assert without.arm_mem == {}
+    states, rtg = with_mem.arm_mem[0]
+    assert states.shape == (40, 39) and set(rtg.tolist()) <= set(datas[0].rtg.tolist())
+    assert sorted(with_mem.arm_mem) == [0, 1]
+    with torch.no_grad():
+        err = {name: F.mse_loss(m._phi(states, 0), rtg).item() for name, m in (("with", with_mem), ("without", without))}
+    assert err["with"] < err["without"], err
+    restored = make("llit", pool_size=5, arm_memory=40)
+    restored.begin_sequence(datas)
+    restored.load_extra_state(with_mem.extra_state())
+    assert torch.equal(restored.arm_mem[0][0], states) and torch.equal(restored.arm_mem[1][1], with_mem.arm_mem[1][1])

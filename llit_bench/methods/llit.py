@@ -14,7 +14,11 @@ Meta-World task has the same text, so language cannot tell them apart.
   return-to-go. The task's returns-to-go are then shaped with Φ = R_a:
   RTG'_t = RTG_t + λ (Φ(s_last) − Φ(s_t)), and evaluation decrements the RTG by the same shaped
   reward. After each task, the rank correlation of R_a(s_t) with the true RTG_t on the held-out
-  episodes of every task seen so far is recorded.
+  episodes of every task seen so far is recorded. With `arm_memory` = n > 0, the ARM keeps n
+  training states (and their returns-to-go) of each earlier task, and half of every ARM batch
+  comes from that memory: without it the ARM forgets earlier tasks, and evaluation shapes their
+  returns with a potential they were not trained with. Off (0) by default: every committed
+  result ran without it.
 Ablations: `llit-no-arm` (λ = 0, no ARM), `llit-no-lang` (state query only, ARM kept), `llit-human`
 (hand-written content and tips instead of the LLM's).
 """
@@ -47,6 +51,7 @@ class LLIT(L2M):
         "arm_steps": 300,
         "arm_batch": 128,
         "arm_lr": 1e-3,
+        "arm_memory": 0,
     }
 
     def __init__(self, *args, **kwargs):
@@ -54,6 +59,7 @@ class LLIT(L2M):
         self.arm = AuxiliaryRewardModel() if self.extra["arm"] else None
         self.arm_report: list[dict] = []
         self.seen: list[int] = []
+        self.arm_mem: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # task -> (states (n, S), rtg (n,))
 
     def query_dim(self) -> int:
         return self.model_cfg.n_embd + (384 if self.extra["query_language"] else 0)
@@ -112,14 +118,28 @@ class LLIT(L2M):
         opt = torch.optim.AdamW(self.arm.parameters(), lr=self.extra["arm_lr"], weight_decay=1e-4)
         k = self.current
         rng = np.random.default_rng([self.seed, 2, self.task])
+        old_tasks = [j for j in sorted(self.arm_mem) if j != k]
+        batch = int(self.extra["arm_batch"])
+        n_old = batch // 2 if old_tasks else 0
+        if n_old:  # every earlier task holds the same number of states, so a uniform row is a uniform task
+            mem_states = torch.cat([self.arm_mem[j][0] for j in old_tasks])
+            mem_rtg = torch.cat([self.arm_mem[j][1] for j in old_tasks])
+            mem_task = torch.cat([torch.full((len(self.arm_mem[j][1]),), j) for j in old_tasks])
         self.arm.train()
         for _ in range(int(self.extra["arm_steps"])):
-            rows = rng.choice(train, size=self.extra["arm_batch"])
+            rows = rng.choice(train, size=batch - n_old)
             loss = F.mse_loss(self._phi(self._states(data, rows), k), torch.from_numpy(data.rtg[rows]))
+            if n_old:
+                i = torch.from_numpy(rng.integers(len(mem_rtg), size=n_old))
+                old = F.mse_loss(self._phi(mem_states[i], mem_task[i]), mem_rtg[i])
+                loss = ((batch - n_old) * loss + n_old * old) / batch
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
         self.arm.eval()
+        if self.extra["arm_memory"] > 0:
+            keep = rng.choice(train, size=min(len(train), int(self.extra["arm_memory"])), replace=False)
+            self.arm_mem[k] = (self._states(data, keep), torch.from_numpy(data.rtg[keep].astype(np.float32)))
 
     @torch.no_grad()
     def _potential(self, data, k: int) -> np.ndarray:
@@ -171,6 +191,7 @@ class LLIT(L2M):
             "arm_report": self.arm_report,
             "seen": self.seen,
             "current": getattr(self, "current", 0),
+            "arm_memory": self.arm_mem,
         }
 
     def load_extra_state(self, state):
@@ -179,6 +200,7 @@ class LLIT(L2M):
             self.arm.load_state_dict(state["arm"])
             self.arm.eval()
         self.arm_report, self.seen, self.current = state["arm_report"], state["seen"], state["current"]
+        self.arm_mem = state.get("arm_memory", {})
 
     def load_state_dict(self, state, data, task_steps):
         super().load_state_dict(state, data, task_steps)
