@@ -99,13 +99,16 @@ def _cmd_experts(args: argparse.Namespace) -> int:
 
 
 def _coefficients(pairs: list[str] | None) -> dict:
+    """`--set key=value` pairs: the value as JSON (100, 0.5, true, [1, 2]), else as a plain string (pretrain)."""
     extra = {}
     for kv in pairs or []:
-        key, _, value = kv.partition("=")
+        key, eq, value = kv.partition("=")
+        if not key or not eq or not value:
+            raise LlitError(f"--set {kv!r}: expected key=value, e.g. --set coef=100 or --set backbone=pretrain")
         try:
             extra[key] = json.loads(value)
         except ValueError:
-            raise LlitError(f"--set {kv!r}: expected key=<json value>, e.g. --set coef=100") from None
+            extra[key] = value
     return extra
 
 

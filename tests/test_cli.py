@@ -23,6 +23,7 @@ from .conftest import run_cli
             ["grid", "--methods", "finetune", "--seeds", "0,one", "--sequence", "smoke"],
             "--seeds '0,one': expected comma-separated integers",
         ),
+        (["run", "--method", "finetune", "--sequence", "smoke", "--set", "coef"], "--set 'coef': expected key=value"),
     ],
 )
 def test_bad_input_gives_one_line_error(args, message, minari_root):
@@ -39,3 +40,15 @@ def test_tasks_and_sequences_listings(minari_root):
     assert card["id"] == "metaworld/hammer-v3" and len(card["obs_descriptions"]["space"]) == 39
     seq = run_cli(["sequences"], minari_root).stdout
     assert "cw10: 10 tasks" in seq and "cw20: 20 tasks" in seq and "mixed-<n>-s<seed>" in seq
+
+
+def test_set_values_are_json_or_plain_strings():
+    from llit_bench.cli import _coefficients
+
+    assert _coefficients(["coef=100", "backbone=pretrain", "lr_scale=0.5", "arm=false", "ids=[1, 2]"]) == {
+        "coef": 100,
+        "backbone": "pretrain",
+        "lr_scale": 0.5,
+        "arm": False,
+        "ids": [1, 2],
+    }
