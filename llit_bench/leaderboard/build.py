@@ -31,18 +31,19 @@ def bootstrap_interval(values: np.ndarray, level: float = 0.9, n: int = 10_000) 
     return float(lo), float(hi)
 
 
+def _aggregate(values: list[float]) -> tuple[float, float, float, float]:
+    """Mean, sample std (0 for one seed) and the bootstrap interval of the mean."""
+    v = np.array(values, dtype=float)
+    return (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0, *bootstrap_interval(v))
+
+
 def summarise(sub: dict, references: dict | None = None) -> dict:
     runs = sorted(sub["runs"], key=lambda r: r["seed"])
     row = {"method": sub["method"], "seeds": [r["seed"] for r in runs], "submitter": sub["submitter"], "code": sub["code"]}
     for m in METRICS:
-        v = np.array([r["metrics"][m] for r in runs], dtype=float)
-        row[m] = (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0, *bootstrap_interval(v))
+        row[m] = _aggregate([r["metrics"][m] for r in runs])
     fts = [forward_transfer_of(r, references or {}) for r in runs]
-    if all(ft is not None for ft in fts):
-        v = np.array(fts, dtype=float)
-        row["FT"] = (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0, *bootstrap_interval(v))
-    else:
-        row["FT"] = None
+    row["FT"] = _aggregate(fts) if all(ft is not None for ft in fts) else None
     first = runs[0]
     marks = []
     if first["method"]["task_aware"]:

@@ -50,10 +50,15 @@ def generalisation(success: np.ndarray, steps: np.ndarray, delta: int, threshold
     return float(np.mean(out))
 
 
+def task_auc(success: np.ndarray, steps: np.ndarray, i: int, delta: int) -> float:
+    """Mean success of task i over its own window (i·δ, (i+1)·δ]: Continual World's AUC."""
+    return float(np.mean(success[_window(steps, i, delta), i]))
+
+
 def forward_transfer(success: np.ndarray, steps: np.ndarray, delta: int, reference_auc: np.ndarray) -> float:
     out = []
     for i in range(success.shape[1]):
-        auc = float(np.mean(success[_window(steps, i, delta), i]))
+        auc = task_auc(success, steps, i, delta)
         b = float(reference_auc[i])
         out.append((auc - b) / (1 - b) if b < 1 else 0.0)
     return float(np.mean(out))

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LlitError
-from .metrics import forward_transfer
+from .metrics import forward_transfer, task_auc
 
 ReferenceKey = tuple[str, int, str]  # (protocol id, protocol version, task id)
 
@@ -29,13 +29,12 @@ def reference_auc(result: dict) -> tuple[ReferenceKey, float]:
     tasks = result["sequence"]["tasks"]
     if len(tasks) != 1 or result["method"].get("joint"):
         raise LlitError(f"a forward-transfer reference is a single-task run; this one is {result['sequence']['name']} ({len(tasks)} tasks)")
-    spec = result["protocol"]["spec"]
+    delta = result["protocol"]["spec"]["steps_per_task"]
     steps = np.asarray(result["success_matrix"]["steps"])
-    success = np.asarray(result["success_matrix"]["success"], dtype=float)
-    window = (steps > 0) & (steps <= spec["steps_per_task"])
-    if not window.any():
-        raise LlitError(f"reference {result['sequence']['name']} has no evaluation in (0, {spec['steps_per_task']}]")
-    return (result["protocol"]["id"], int(result["protocol"]["version"]), tasks[0]), float(success[window, 0].mean())
+    if not ((steps > 0) & (steps <= delta)).any():
+        raise LlitError(f"reference {result['sequence']['name']} has no evaluation in (0, {delta}]")
+    auc = task_auc(np.asarray(result["success_matrix"]["success"], dtype=float), steps, 0, delta)
+    return (result["protocol"]["id"], int(result["protocol"]["version"]), tasks[0]), auc
 
 
 def load_references(directory: str | Path, manifest_dir: str | Path = "datasets") -> dict[ReferenceKey, float]:
