@@ -158,3 +158,34 @@ def test_llit_arm_memory_keeps_earlier_tasks_fit(setup):
     restored.begin_sequence(datas)
     restored.load_extra_state(with_mem.extra_state())
     assert torch.equal(restored.arm_mem[0][0], states) and torch.equal(restored.arm_mem[1][1], with_mem.arm_mem[1][1])
+
+
+def test_packnet_evaluates_each_task_with_its_own_weights_under_bf16_autocast(setup):
+    # autocast caches the bf16 copy of each weight for the whole context: PackNet's in-place mask
+    # swap must not reuse task 0's masked copy for task 1 (it did: every later task scored 0)
+    datas, make = setup
+    m = make("packnet", dropout=0.0)
+    m.use_amp = True
+    m.begin_task(0, datas[0], 6)
+    for _ in range(6):
+        m.train_step()
+    m.end_task(0, datas[0])
+    m.begin_task(1, datas[1], 6)
+    for _ in range(4):
+        m.train_step()
+    with torch.no_grad():  # make task 1's free weights clearly its own
+        for p, o in zip(m.matrices, m.owner):
+            p[o == 0] += 0.05 * torch.randn_like(p[o == 0])
+    b = m.sample()
+    n = b.states.shape[0]
+    both = torch.tensor([0] * (n // 2) + [1] * (n - n // 2))
+    with torch.no_grad(), m.autocast():
+        mixed = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, both)
+    with torch.no_grad(), m.autocast():
+        alone = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, torch.ones(n, dtype=torch.long))
+    with torch.no_grad(), m.autocast():
+        first = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, torch.zeros(n, dtype=torch.long))
+    assert (alone - first).abs().max() > 0.1  # the two tasks use different weights
+    # bf16 results may differ slightly with the batch's size; the bug's difference is the above
+    torch.testing.assert_close(mixed[n // 2 :], alone[n // 2 :], atol=2e-2, rtol=0)
+    torch.testing.assert_close(mixed[: n // 2], first[: n // 2], atol=2e-2, rtol=0)

@@ -86,11 +86,15 @@ class PackNet(Method):
                     else:
                         for p, orig in zip(self.matrices, originals):
                             p.copy_(orig)
+                # autocast keeps one bf16 copy of each weight for its whole context: drop it, or
+                # every task after the first would run with the first task's masked weights
+                torch.clear_autocast_cache()
                 out[rows] = self.model(states[rows], actions[rows], rtg[rows], timesteps[rows])[0].float()
         finally:
             with torch.no_grad():
                 for p, orig in zip(self.matrices, originals):
                     p.copy_(orig)
+            torch.clear_autocast_cache()
         return out
 
     def extra_state(self):
