@@ -189,3 +189,20 @@ def test_packnet_evaluates_each_task_with_its_own_weights_under_bf16_autocast(se
     # bf16 results may differ slightly with the batch's size; the bug's difference is the above
     torch.testing.assert_close(mixed[n // 2 :], alone[n // 2 :], atol=2e-2, rtol=0)
     torch.testing.assert_close(mixed[: n // 2], first[: n // 2], atol=2e-2, rtol=0)
+
+
+def test_multitask_is_told_the_task_and_balances_its_batch(setup):
+    datas, make = setup
+    m = make("multitask", dropout=0.0)
+    assert m.task_aware and m.joint and m.model.embed_task.num_embeddings == 2
+    m.begin_sequence(datas)
+    m.begin_task(0, datas[0], 4)
+    b = m.sample()
+    assert m.batch_task.tolist() == [0] * 4 + [1] * 4  # batch 8, two tasks, in sequence order
+    before = m.model.embed_task.weight.detach().clone()
+    m.train_step()
+    assert not torch.equal(before, m.model.embed_task.weight)  # the task embedding trains
+    with torch.no_grad():
+        a0 = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, torch.zeros(8, dtype=torch.long))
+        a1 = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, torch.ones(8, dtype=torch.long))
+    assert not torch.allclose(a0, a1)  # the same observations act differently per task index

@@ -35,7 +35,7 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     assert sm["steps"] == [20, 40, 60, 80] and np.asarray(sm["success"]).shape == (4, 2)
     assert result["metrics"] == compute_metrics(sm["success"], sm["steps"], 40)  # numbers follow from the matrix
     assert all(d["in_manifest"] for d in result["datasets"]) and len(result["datasets"][0]["sha256"]) == 64
-    assert result["method"]["task_aware"] == (method == "packnet") and result["method"]["joint"] == (method == "multitask")
+    assert result["method"]["task_aware"] == (method in ("packnet", "multitask")) and result["method"]["joint"] == (method == "multitask")
     assert result["timing"]["train_steps_per_s"] and result["package_versions"]["torch"].startswith("2.13")
     run_dir = tmp_path / "runs" / "smoke" / "smoke" / method / "seed0"
     assert json.loads((run_dir / "result.json").read_text())["metrics"] == result["metrics"]

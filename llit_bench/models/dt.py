@@ -48,6 +48,9 @@ class DTConfig:
     """MLP activation: relu (kzl/decision-transformer and transformers' DecisionTransformerModel) or gelu (L2M, GPT-2)"""
     attention: str = "explicit"
     """explicit (q·kᵀ, causal mask, softmax; fastest on CPU at DT sizes) or sdpa (fused kernel, for GPUs)"""
+    n_tasks: int = 0
+    """task-index embeddings added to the state tokens (task-aware multitask, like Continual World's one-hot
+    task id appended to the observation); 0: none, the policy sees no task index"""
 
 
 @dataclass
@@ -149,6 +152,8 @@ class DecisionTransformer(nn.Module):
         self.embed_return = nn.Linear(1, d)
         self.embed_state = nn.Linear(cfg.state_dim, d)
         self.embed_action = nn.Linear(cfg.act_dim, d)
+        if cfg.n_tasks:
+            self.embed_task = nn.Embedding(cfg.n_tasks, d)
         self.embed_ln = nn.LayerNorm(d)
         self.drop = Dropout16(cfg.dropout)
         self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.n_layer)])
@@ -167,17 +172,25 @@ class DecisionTransformer(nn.Module):
         elif isinstance(m, nn.Embedding):
             nn.init.normal_(m.weight, mean=0.0, std=0.02)
 
-    def embed(self, states, actions, rtg, timesteps) -> torch.Tensor:
-        """Stacked, embedded tokens (B, 3K, d) in the order R̂_1, s_1, a_1, R̂_2, …"""
+    def embed(self, states, actions, rtg, timesteps, task_index: torch.Tensor | None = None) -> torch.Tensor:
+        """Stacked, embedded tokens (B, 3K, d) in the order R̂_1, s_1, a_1, R̂_2, …
+
+        `task_index` (B,) only with `cfg.n_tasks`: its embedding joins each state token, as a one-hot
+        task id appended to s would through `embed_state`."""
         B, K, _ = states.shape
         time = self.embed_timestep(timesteps)  # (B, K, d)
-        tokens = torch.stack([self.embed_return(rtg) + time, self.embed_state(states) + time, self.embed_action(actions) + time], dim=2)
+        s = self.embed_state(states) + time
+        if task_index is not None:
+            s = s + self.embed_task(task_index)[:, None, :]
+        tokens = torch.stack([self.embed_return(rtg) + time, s, self.embed_action(actions) + time], dim=2)
         return self.embed_ln(tokens.reshape(B, 3 * K, -1))
 
-    def forward(self, states, actions, rtg, timesteps, modulation: Modulation | None = None, tokens: torch.Tensor | None = None):
+    def forward(
+        self, states, actions, rtg, timesteps, modulation: Modulation | None = None, tokens: torch.Tensor | None = None, task_index=None
+    ):
         """Action predictions (B, K, A) and the state-token embeddings (B, K, d) the pool's query uses."""
         B, K, _ = states.shape
-        x = self.embed(states, actions, rtg, timesteps) if tokens is None else tokens
+        x = self.embed(states, actions, rtg, timesteps, task_index) if tokens is None else tokens
         state_tokens = x[:, 1::3]  # after embedding + timestep + embed_ln, before the transformer (L2M)
         x = self.drop(x)
         last = len(self.blocks) - 1
