@@ -50,3 +50,34 @@ def test_discrete_actions_are_one_hot(minari_root):
     collect(CollectConfig(tasks=["classic/CartPole-v1"], episodes=2, progress=False))
     data = load_task_data(get_task("classic/CartPole-v1"), "llit/classic/CartPole-v1/expert-v0")
     assert data.discrete and data.actions.shape[1] == 2 and set(data.actions.sum(1)) == {1.0}
+
+
+def test_state_statistics_are_per_domain_and_come_from_the_protocols_file(smoke_datasets, monkeypatch, minari_root):
+    import json
+    from importlib import resources
+
+    import pytest
+
+    from llit_bench.collect import CollectConfig, collect
+    from llit_bench.errors import LlitError
+
+    root, _ = smoke_datasets
+    mw = load_task_data(get_task("metaworld/faucet-close-v3"), "llit/metaworld/faucet-close-v3/expert-v0", str(root))
+    collect(CollectConfig(tasks=["classic/CartPole-v1"], episodes=2, progress=False))
+    cp = load_task_data(get_task("classic/CartPole-v1"), "llit/classic/CartPole-v1/expert-v0")
+    norm = StateNormalizer.for_sequence([mw, cp], 39, {"metaworld": "metaworld-mt40"})
+    f = json.loads(resources.files("llit_bench.data").joinpath("state_stats", "metaworld-mt40.json").read_text())
+    assert f["fitted_on"] == "mt40" and len(f["datasets"]) == 40 and min(f["std"]) > 1e-3
+    z = norm(mw.observations, "metaworld")
+    np.testing.assert_allclose(z, (mw.observations - np.array(f["mean"])) / np.array(f["std"]), rtol=1e-4, atol=1e-4)
+    zc = norm(cp.observations, "classic")  # fitted on CartPole itself: zero mean, unit std
+    np.testing.assert_allclose(zc.mean(0), 0, atol=1e-4)
+    np.testing.assert_allclose(zc.std(0), 1, atol=1e-3)
+    assert "metaworld-mt40" in norm.describe() and "CartPole" in norm.describe()
+    # without a file, a domain takes its first task's statistics (the smoke protocol's rule)
+    first = StateNormalizer.for_sequence([mw, cp], 39)
+    np.testing.assert_allclose(first(mw.observations, "metaworld").mean(0)[mw.observations.std(0) > 1e-3], 0, atol=2e-3)
+    with pytest.raises(LlitError, match="no state statistics 'nope'"):
+        StateNormalizer.for_sequence([mw], 39, {"metaworld": "nope"})
+    with pytest.raises(LlitError, match="are for domain 'metaworld', not 'classic'"):
+        StateNormalizer.for_sequence([cp], 39, {"classic": "metaworld-mt40"})

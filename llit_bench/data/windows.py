@@ -34,36 +34,86 @@ class SequenceDims:
 
 
 class StateNormalizer:
-    """One set of statistics for every task (never a lookup by task): fitted once, then frozen.
+    """Per-domain statistics, one set for every task of a domain (never a lookup by task), frozen.
 
+    The domain is part of the observation space the policy is given. A domain's statistics come from
+    a committed file fitted on a pre-training set (`state_stats/<name>.json`, e.g. metaworld-mt40)
+    where the protocol names one, and otherwise from the first task of that domain in the sequence.
+    Why not always the first task: a dim that barely moves in it (hammer's object quaternion, std
+    0.004) scales another task's values to ±200; push-wall then reached 0.1 instead of 0.9.
     Dims with (almost) no spread keep scale 1, so padding and unused object slots stay at 0.
     """
 
-    def __init__(self, mean: np.ndarray, std: np.ndarray):
-        self.mean, self.std = mean.astype(np.float32), std.astype(np.float32)
+    def __init__(self, mean: np.ndarray, std: np.ndarray, by_domain: dict[str, tuple[np.ndarray, np.ndarray]] | None = None):
+        self.mean, self.std = mean.astype(np.float32), std.astype(np.float32)  # the default (the sequence's first domain)
+        self.by_domain = {k: (m.astype(np.float32), v.astype(np.float32)) for k, (m, v) in (by_domain or {}).items()}
+        self.sources: dict[str, str] = {}
 
-    @classmethod
-    def fit(cls, observations: np.ndarray, dim: int) -> StateNormalizer:
+    @staticmethod
+    def _moments(observations: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
         mean = np.zeros(dim, dtype=np.float32)
         std = np.ones(dim, dtype=np.float32)
         d = observations.shape[1]
-        mean[:d] = observations.mean(0)
         s = observations.std(0)
         std[:d] = np.where(s > 1e-3, s, 1.0)
-        mean[:d] = np.where(s > 1e-3, mean[:d], 0.0)
-        return cls(mean, std)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """Normalise the first obs.shape[-1] dims (a task's own dims; padding is added after)."""
-        d = obs.shape[-1]
-        return (obs - self.mean[:d]) / self.std[:d]
-
-    def state_dict(self) -> dict:
-        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
+        mean[:d] = np.where(s > 1e-3, observations.mean(0), 0.0)
+        return mean, std
 
     @classmethod
-    def from_state_dict(cls, d: dict) -> StateNormalizer:
-        return cls(np.asarray(d["mean"]), np.asarray(d["std"]))
+    def fit(cls, observations: np.ndarray, dim: int) -> StateNormalizer:
+        """One set of statistics for every observation."""
+        return cls(*cls._moments(observations, dim))
+
+    @classmethod
+    def for_sequence(cls, datas: list[TaskData], dim: int, statistics: dict[str, str] | None = None) -> StateNormalizer:
+        """Per domain: the named statistics file, else the domain's first task in `datas`."""
+        statistics = statistics or {}
+        by_domain, sources = {}, {}
+        for d in datas:
+            domain = d.card.domain
+            if domain in by_domain:
+                continue
+            if domain in statistics:
+                mean, std = load_state_statistics(statistics[domain], domain)
+                pad = dim - len(mean)
+                by_domain[domain] = (np.pad(mean, (0, pad)), np.pad(std, (0, pad), constant_values=1.0))
+                sources[domain] = f"state_stats/{statistics[domain]}.json (pre-training set), frozen"
+            else:
+                by_domain[domain] = cls._moments(d.observations, dim)
+                sources[domain] = f"the first {domain} task's dataset ({d.dataset_id}), frozen"
+        norm = cls(*by_domain[datas[0].card.domain], by_domain=by_domain)
+        norm.sources = sources
+        return norm
+
+    def __call__(self, obs: np.ndarray, domain: str | None = None) -> np.ndarray:
+        """Normalise the first obs.shape[-1] dims (a task's own dims; padding is added after)."""
+        mean, std = self.by_domain.get(domain, (self.mean, self.std))
+        d = obs.shape[-1]
+        return (obs - mean[:d]) / std[:d]
+
+    def describe(self) -> str:
+        """For the result file: where each domain's statistics came from."""
+        if not self.sources:
+            return "statistics of the first task's dataset, frozen"
+        return "; ".join(f"{k}: {v}" for k, v in self.sources.items())
+
+
+def load_state_statistics(name: str, domain: str) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std) from the committed `llit_bench/data/state_stats/<name>.json`."""
+    import json
+    from importlib import resources
+
+    from ..errors import LlitError
+
+    path = resources.files("llit_bench.data").joinpath("state_stats", f"{name}.json")
+    if not path.is_file():
+        raise LlitError(
+            f"no state statistics {name!r} (llit_bench/data/state_stats/{name}.json); make it with `python -m llit_bench.data.fit_stats`"
+        )
+    d = json.loads(path.read_text())
+    if d["domain"] != domain:
+        raise LlitError(f"state statistics {name!r} are for domain {d['domain']!r}, not {domain!r}; fix the protocol's state_statistics")
+    return np.asarray(d["mean"], dtype=np.float32), np.asarray(d["std"], dtype=np.float32)
 
 
 @dataclass
@@ -96,7 +146,7 @@ def windows_at(data: TaskData, start: np.ndarray, K: int, dims: SequenceDims, no
 def make_batch(data: TaskData, idx: np.ndarray, mask: np.ndarray, dims: SequenceDims, norm: StateNormalizer) -> Batch:
     B, K = idx.shape
     states = np.zeros((B, K, dims.obs_dim), dtype=np.float32)
-    states[:, :, : data.obs_dim] = norm(data.observations[idx]) * mask[..., None]
+    states[:, :, : data.obs_dim] = norm(data.observations[idx], data.card.domain) * mask[..., None]
     actions = np.zeros((B, K, dims.act_dim), dtype=np.float32)
     actions[:, :, : data.act_dim] = data.actions[idx] * mask[..., None]
     act_mask = np.zeros((B, dims.act_dim), dtype=np.float32)

@@ -145,7 +145,7 @@ def evaluate(
 
     def put_obs(t, obs_list, rows):
         for i in rows:
-            o = norm(np.asarray(obs_list[i], dtype=np.float32))
+            o = norm(np.asarray(obs_list[i], dtype=np.float32), cards[i].domain)
             states[i, t, : len(o)] = torch.from_numpy(o)
 
     obs = pool.reset()

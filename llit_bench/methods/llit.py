@@ -99,7 +99,7 @@ class LLIT(L2M):
     def _states(self, data, rows=None) -> torch.Tensor:
         obs = data.observations if rows is None else data.observations[rows]
         out = np.zeros((len(obs), self.dims.obs_dim), dtype=np.float32)
-        out[:, : data.obs_dim] = self.norm(obs)
+        out[:, : data.obs_dim] = self.norm(obs, data.card.domain)
         return torch.from_numpy(out)
 
     def _phi(self, states: torch.Tensor, k: torch.Tensor | int) -> torch.Tensor:

@@ -103,7 +103,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     load_seconds = time.perf_counter() - t0
 
     dims = SequenceDims.of(cards)
-    norm = StateNormalizer.fit(datas[0].observations, dims.obs_dim)  # first task's statistics, frozen
+    norm = StateNormalizer.for_sequence(datas, dims.obs_dim, proto.state_statistics)  # per domain, frozen
     model_cfg = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
     method = cls(TrainConfig(batch_size=proto.batch_size, extra=dict(cfg.extra)), model_cfg, dims, norm, cfg.seed, n_tasks=n_tasks)
     t0 = time.perf_counter()
@@ -191,7 +191,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
         "datasets": [
             {"task": d.card.id, "id": d.dataset_id, "sha256": d.sha256, "in_manifest": hashes.get(d.dataset_id) == d.sha256} for d in datas
         ],
-        "state_normalisation": "statistics of the first task's dataset, frozen",
+        "state_normalisation": norm.describe(),
         "seed": cfg.seed,
         "success_matrix": {"steps": state["steps"], "tasks": tasks, "success": state["success"]},
         "returns_matrix": state["returns"],

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from importlib import resources
 
 from ..errors import LlitError
@@ -30,6 +30,7 @@ class Protocol:
     target_return: float  # the one conditioning return for every task (scaled units)
     context: int  # K
     batch_size: int
+    state_statistics: dict[str, str] = field(default_factory=dict)  # domain -> data/state_stats file; others: first task
 
     def to_dict(self) -> dict:
         return asdict(self)
