@@ -19,7 +19,7 @@ import numpy as np
 from ..provenance import package_versions
 from ..tasks import get_sequence, get_task
 from .loading import load_task_data, locate_dataset
-from .windows import StateNormalizer
+from .windows import state_moments
 
 
 def fit(sequence: str, root: str | None = None) -> dict:
@@ -29,7 +29,7 @@ def fit(sequence: str, root: str | None = None) -> dict:
         raise SystemExit(f"sequence {sequence} spans domains {sorted(domains)}; state statistics are per domain")
     datas = [load_task_data(c, locate_dataset(c, "expert", root), root) for c in cards]
     dim = len(cards[0].obs_descriptions["space"])
-    mean, std = StateNormalizer._moments(np.concatenate([d.observations for d in datas]), dim)
+    mean, std = state_moments(np.concatenate([d.observations for d in datas]), dim)
     return {
         "domain": domains.pop(),
         "fitted_on": sequence,

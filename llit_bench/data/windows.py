@@ -8,11 +8,14 @@ context shorter than K is simply the first positions of the window.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 import torch
 
+from ..errors import LlitError
 from .loading import TaskData
 
 
@@ -44,25 +47,21 @@ class StateNormalizer:
     Dims with (almost) no spread keep scale 1, so padding and unused object slots stay at 0.
     """
 
-    def __init__(self, mean: np.ndarray, std: np.ndarray, by_domain: dict[str, tuple[np.ndarray, np.ndarray]] | None = None):
-        self.mean, self.std = mean.astype(np.float32), std.astype(np.float32)  # the default (the sequence's first domain)
+    def __init__(
+        self,
+        mean: np.ndarray,
+        std: np.ndarray,
+        by_domain: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
+        sources: dict[str, str] | None = None,
+    ):
+        self.mean, self.std = mean.astype(np.float32), std.astype(np.float32)  # for any domain not in by_domain
         self.by_domain = {k: (m.astype(np.float32), v.astype(np.float32)) for k, (m, v) in (by_domain or {}).items()}
-        self.sources: dict[str, str] = {}
-
-    @staticmethod
-    def _moments(observations: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
-        mean = np.zeros(dim, dtype=np.float32)
-        std = np.ones(dim, dtype=np.float32)
-        d = observations.shape[1]
-        s = observations.std(0)
-        std[:d] = np.where(s > 1e-3, s, 1.0)
-        mean[:d] = np.where(s > 1e-3, observations.mean(0), 0.0)
-        return mean, std
+        self.sources = sources or {}  # domain -> where its statistics came from (for the result file)
 
     @classmethod
     def fit(cls, observations: np.ndarray, dim: int) -> StateNormalizer:
         """One set of statistics for every observation."""
-        return cls(*cls._moments(observations, dim))
+        return cls(*state_moments(observations, dim))
 
     @classmethod
     def for_sequence(cls, datas: list[TaskData], dim: int, statistics: dict[str, str] | None = None) -> StateNormalizer:
@@ -79,11 +78,9 @@ class StateNormalizer:
                 by_domain[domain] = (np.pad(mean, (0, pad)), np.pad(std, (0, pad), constant_values=1.0))
                 sources[domain] = f"state_stats/{statistics[domain]}.json (pre-training set), frozen"
             else:
-                by_domain[domain] = cls._moments(d.observations, dim)
+                by_domain[domain] = state_moments(d.observations, dim)
                 sources[domain] = f"the first {domain} task's dataset ({d.dataset_id}), frozen"
-        norm = cls(*by_domain[datas[0].card.domain], by_domain=by_domain)
-        norm.sources = sources
-        return norm
+        return cls(*by_domain[datas[0].card.domain], by_domain=by_domain, sources=sources)
 
     def __call__(self, obs: np.ndarray, domain: str | None = None) -> np.ndarray:
         """Normalise the first obs.shape[-1] dims (a task's own dims; padding is added after)."""
@@ -98,13 +95,19 @@ class StateNormalizer:
         return "; ".join(f"{k}: {v}" for k, v in self.sources.items())
 
 
+def state_moments(observations: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dim (mean, std), padded to `dim`; dims with std <= 1e-3 keep mean 0, std 1."""
+    mean = np.zeros(dim, dtype=np.float32)
+    std = np.ones(dim, dtype=np.float32)
+    d = observations.shape[1]
+    s = observations.std(0)
+    std[:d] = np.where(s > 1e-3, s, 1.0)
+    mean[:d] = np.where(s > 1e-3, observations.mean(0), 0.0)
+    return mean, std
+
+
 def load_state_statistics(name: str, domain: str) -> tuple[np.ndarray, np.ndarray]:
     """(mean, std) from the committed `llit_bench/data/state_stats/<name>.json`."""
-    import json
-    from importlib import resources
-
-    from ..errors import LlitError
-
     path = resources.files("llit_bench.data").joinpath("state_stats", f"{name}.json")
     if not path.is_file():
         raise LlitError(

@@ -27,6 +27,9 @@ class Multitask(Method):
     def begin_sequence(self, datas):
         unique = {d.dataset_id: d for d in datas}  # in sequence order: the evaluation's task index
         self.all_data = list(unique.values())
+        B, n = self.train_cfg.batch_size, len(self.all_data)
+        self.sizes = [B // n + (1 if i < B % n else 0) for i in range(n)]  # windows per task in every batch
+        self.batch_task = torch.repeat_interleave(torch.arange(n), torch.tensor(self.sizes))  # (B,), fixed
 
     def begin_task(self, task, data, steps):
         # one optimiser and warm-up for the whole run: the "tasks" are only the protocol's clock
@@ -36,11 +39,8 @@ class Multitask(Method):
         self.data = data
 
     def sample(self):
-        B, n = self.train_cfg.batch_size, len(self.all_data)
-        sizes = [B // n + (1 if i < B % n else 0) for i in range(n)]
-        self.batch_task = torch.repeat_interleave(torch.arange(n), torch.tensor(sizes))  # (B,)
         return concat_batches(
-            [sample_windows(d, s, self.model_cfg.context, self.dims, self.norm, self.rng) for d, s in zip(self.all_data, sizes) if s]
+            [sample_windows(d, s, self.model_cfg.context, self.dims, self.norm, self.rng) for d, s in zip(self.all_data, self.sizes) if s]
         )
 
     def forward(self, batch):
