@@ -56,6 +56,9 @@ class Method:
     joint = False  # sees every task's data from the start (multitask)
     uses_language = False  # receives, with each observation, the text of its task's descriptions (LLIT)
     defaults: dict[str, Any] = {}
+    data_root: str | None = None
+    """Minari root for data outside the sequence (l2m's pre-training set); set by the run, and not
+    part of the config, because it is a path on this machine"""
 
     def __init__(self, train: TrainConfig, model: DTConfig, dims: SequenceDims, norm: StateNormalizer, seed: int, n_tasks: int = 1):
         self.train_cfg, self.model_cfg, self.dims, self.norm, self.seed, self.n_tasks = train, model, dims, norm, seed, n_tasks

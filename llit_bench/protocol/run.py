@@ -106,6 +106,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     norm = StateNormalizer.for_sequence(datas, dims.obs_dim, proto.state_statistics)  # per domain, frozen
     model_cfg = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
     method = cls(TrainConfig(batch_size=proto.batch_size, extra=dict(cfg.extra)), model_cfg, dims, norm, cfg.seed, n_tasks=n_tasks)
+    method.data_root = cfg.root
     t0 = time.perf_counter()
     method.begin_sequence(datas)
     sequence_setup_seconds = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
