@@ -8,9 +8,10 @@ The pool's mechanics are in `llit_bench/models/pool.py`. What trains when:
   then only the pool trains, on every task.
 When the backbone is frozen, so are its embeddings and action head (L2M's `freeze()`).
 The pool trains at `pool_lr_scale` × the learning rate; the default is L2M's 10× (1e-3 against
-1e-4 for fine-tuning), and every committed l2m/llit result used it. On the first three cw10 tasks
-under lite (seed 0) 30× did better (faucet-close 0.0 → 1.0, P 0.13 → 0.67) but has not been run on
-cw10; changing the default invalidates the committed results.
+1e-4 for fine-tuning), and every committed l2m/llit result used it. On cw10 lite v3, seed 0, the
+mt40-pretrained backbone gave P 0.64 against first-task's 0.28 (0.66 against 0.40 on each task at
+the end of its own training); it is not the default yet because every committed l2m/llit result
+uses first-task, and a new default means rerunning them all. Pool lr 30× was tried only under lite v2.
 It knows only the observation window, never the task (no task index).
 """
 
