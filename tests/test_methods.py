@@ -6,8 +6,10 @@ import torch.nn.functional as F
 
 from llit_bench.data import SequenceDims, StateNormalizer, load_task_data
 from llit_bench.errors import LlitError
+from llit_bench.manifest import manifest_hashes
 from llit_bench.methods import TrainConfig, method_class
 from llit_bench.models import DTConfig
+from llit_bench.protocol.run import RunConfig, dataset_loader
 from llit_bench.tasks import get_task
 
 
@@ -122,21 +124,21 @@ def test_l2m_freezes_the_backbone_after_the_first_task(setup):
 
 
 def test_l2m_pretrains_from_the_runs_dataset_root(setup, smoke_datasets, tmp_path, monkeypatch):
-    """The pre-training set is read from the run's --root, not from $MINARI_DATASETS_PATH."""
+    """The pre-training set comes through the run's loader (its --root and manifest checks), not from $MINARI_DATASETS_PATH."""
     datas, make = setup
-    root, _ = smoke_datasets
+    root, manifest = smoke_datasets
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "empty"))
     m = make("l2m", pool_size=5, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=2)
     with pytest.raises(LlitError, match="llit-bench collect --task metaworld/faucet-close-v3"):
         m.begin_sequence(datas)
     m = make("l2m", pool_size=5, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=2)
-    m.data_root = str(root)
+    m.load_dataset = dataset_loader(RunConfig("l2m", "smoke", root=str(root)), manifest_hashes(manifest.parent))
     before = [p.detach().clone() for p in m.model.parameters()]
     m.begin_sequence(datas)
     assert any(not torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # pre-training moved it
     assert m.backbone_frozen and not any(p.requires_grad for p in m.model.parameters())
     assert sorted(m.pretrained_on["datasets"]) == ["llit/metaworld/faucet-close-v3/expert-v0", "llit/metaworld/window-close-v3/expert-v0"]
-    assert "data_root" not in str(m.config())  # a path on this machine stays out of the result
+    assert str(root) not in str(m.config())  # a path on this machine stays out of the result
 
 
 def test_l2m_trains_the_pool_at_its_own_learning_rate_under_warm_up(setup):

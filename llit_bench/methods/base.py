@@ -8,6 +8,7 @@ is evaluated on, unless it declares `task_aware = True` (the result then says so
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -17,6 +18,7 @@ import torch
 from ..data.loading import TaskData
 from ..data.windows import Batch, SequenceDims, StateNormalizer, sample_windows
 from ..models.dt import DecisionTransformer, DTConfig, configure_optimizer, dt_loss, predicted_actions
+from ..tasks import TaskCard
 
 
 def bf16_supported() -> bool:
@@ -56,9 +58,9 @@ class Method:
     joint = False  # sees every task's data from the start (multitask)
     uses_language = False  # receives, with each observation, the text of its task's descriptions (LLIT)
     defaults: dict[str, Any] = {}
-    data_root: str | None = None
-    """Minari root for data outside the sequence (l2m's pre-training set); set by the run, and not
-    part of the config, because it is a path on this machine"""
+    load_dataset: Callable[[TaskCard, str], TaskData] | None = None
+    """`load(card, quality)` for data outside the sequence (l2m's pre-training set), set by the run:
+    its root and manifest checks; None: Minari's default root, unchecked"""
 
     def __init__(self, train: TrainConfig, model: DTConfig, dims: SequenceDims, norm: StateNormalizer, seed: int, n_tasks: int = 1):
         self.train_cfg, self.model_cfg, self.dims, self.norm, self.seed, self.n_tasks = train, model, dims, norm, seed, n_tasks

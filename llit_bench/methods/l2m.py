@@ -157,8 +157,8 @@ class L2M(Method):
         from ..tasks import get_sequence, get_task
 
         cards = [get_task(t) for t in get_sequence(self.extra["pretrain_sequence"])]
-        root = self.data_root  # the run's --root, like the sequence's own datasets
-        datas = [load_task_data(c, locate_dataset(c, "expert", root), root) for c in cards]
+        load = self.load_dataset or (lambda c, q: load_task_data(c, locate_dataset(c, q)))
+        datas = [load(c, "expert") for c in cards]
         self._set_frozen(False)
         opt = configure_optimizer(self.model.parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
         B, n = self.train_cfg.batch_size, len(datas)

@@ -6,6 +6,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ import torch
 from tqdm import tqdm
 
 from .. import __version__
-from ..data.loading import load_task_data, locate_dataset
+from ..data.loading import TaskData, load_task_data, locate_dataset
 from ..data.windows import SequenceDims, StateNormalizer
 from ..errors import LlitError
 from ..eval import EnvPool, evaluate, evaluation_episodes
@@ -23,7 +24,7 @@ from ..manifest import manifest_hashes
 from ..methods import TrainConfig, method_class
 from ..models.dt import DTConfig
 from ..provenance import atomic_write_text, command_line, git_revision, hardware, package_versions
-from ..tasks import get_sequence, get_task
+from ..tasks import TaskCard, get_sequence, get_task
 from .metrics import compute_metrics
 from .spec import load_protocol
 
@@ -78,6 +79,21 @@ def _load_checkpoint(path: Path) -> dict:
         raise LlitError(f"corrupt checkpoint {path} ({e.__class__.__name__}); delete it or rerun with --no-resume") from None
 
 
+def dataset_loader(cfg: RunConfig, hashes: dict[str, str]) -> Callable[[TaskCard, str], TaskData]:
+    """`load(card, quality)`: a dataset from the run's root, read once, its sha256 checked against
+    the manifests' `hashes` unless the run allows a mismatch."""
+    loaded: dict[str, TaskData] = {}
+
+    def load(card: TaskCard, quality: str) -> TaskData:
+        did = locate_dataset(card, quality, cfg.root)
+        if did not in loaded:
+            expected = None if cfg.allow_dataset_mismatch else hashes.get(did)
+            loaded[did] = load_task_data(card, did, cfg.root, expected_sha256=expected)
+        return loaded[did]
+
+    return load
+
+
 def run(cfg: RunConfig) -> dict[str, Any]:
     """Train `cfg.method` through the sequence under the protocol; returns the result dict."""
     t_start = time.perf_counter()
@@ -92,21 +108,16 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     # data: every dataset once, checked against the manifests
     t0 = time.perf_counter()
     hashes = manifest_hashes(cfg.manifest_dir)
-    by_id: dict[str, Any] = {}
-    datas = []
-    for card in cards:
-        did = locate_dataset(card, proto.quality, cfg.root)
-        if did not in by_id:
-            expected = None if cfg.allow_dataset_mismatch else hashes.get(did)
-            by_id[did] = load_task_data(card, did, cfg.root, expected_sha256=expected)
-        datas.append(by_id[did])
+    load_dataset = dataset_loader(cfg, hashes)
+    datas = [load_dataset(card, proto.quality) for card in cards]
+    by_id = {d.dataset_id: d for d in datas}
     load_seconds = time.perf_counter() - t0
 
     dims = SequenceDims.of(cards)
     norm = StateNormalizer.for_sequence(datas, dims.obs_dim, proto.state_statistics)  # per domain, frozen
     model_cfg = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
     method = cls(TrainConfig(batch_size=proto.batch_size, extra=dict(cfg.extra)), model_cfg, dims, norm, cfg.seed, n_tasks=n_tasks)
-    method.data_root = cfg.root
+    method.load_dataset = load_dataset  # data outside the sequence (l2m's pre-training set), same checks
     t0 = time.perf_counter()
     method.begin_sequence(datas)
     sequence_setup_seconds = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
