@@ -51,7 +51,7 @@ def test_grid_skips_finished_runs_and_goes_on_after_a_failure(grid):
     bad = GridConfig(["l2m", "finetune"], [0], "smoke", "smoke", replace(cfg.base, extra={"backbone": "bogus"}))
     log = []
     rows = run_grid(bad, log=log.append)
-    assert rows[0]["status"] == "failed" and "backbone must be first-task or pretrain" in rows[0]["error"]
+    assert rows[0]["status"] == "failed" and "backbone must be auto, first-task or pretrain" in rows[0]["error"]
     assert rows[1]["status"] == "skipped (finished)"  # the grid went on
     assert any("l2m seed 0: failed" in line for line in log)
 

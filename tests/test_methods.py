@@ -141,6 +141,51 @@ def test_l2m_pretrains_from_the_runs_dataset_root(setup, smoke_datasets, tmp_pat
     assert str(root) not in str(m.config())  # a path on this machine stays out of the result
 
 
+def test_l2m_backbone_auto_pretrains_only_where_the_sequence_declares_a_set(setup, smoke_datasets):
+    datas, make = setup
+    root, manifest = smoke_datasets
+    m = make("l2m", pool_size=5)
+    m.sequence_name = "smoke"
+    m.begin_sequence(datas)
+    assert m.config()["backbone"] == "first-task" and not m.backbone_frozen and m.config()["pretrained_on"] is None
+    m = make("l2m", pool_size=5, pretrain_steps=1)
+    m.sequence_name = "cw10"
+    m.load_dataset = dataset_loader(RunConfig("l2m", "cw10", root=str(root)), manifest_hashes(manifest.parent))
+    with pytest.raises(LlitError, match=r"pre-trains its backbone on mt40: .*llit-bench collect --sequence mt40"):
+        m.begin_sequence(datas)  # the smoke root has no mt40
+    assert m.extra["backbone"] == "pretrain" and m.extra["pretrain_sequence"] == "mt40"
+    m = make("l2m", pool_size=5, backbone="pretrain")
+    m.sequence_name = "smoke"
+    with pytest.raises(LlitError, match="declares no pre-training set; pass --set pretrain_sequence"):
+        m.begin_sequence(datas)
+
+
+def test_pretrained_backbone_depends_only_on_seed_and_data_and_is_cached(setup, smoke_datasets, tmp_path):
+    """l2m and llit of one seed pre-train the same backbone whatever they built or drew before, and
+    the cached copy equals a fresh one; the method's own random streams are left as they were."""
+    datas, make = setup
+    root, manifest = smoke_datasets
+    loader = dataset_loader(RunConfig("l2m", "smoke", root=str(root)), manifest_hashes(manifest.parent))
+    states = []
+    for name, pool, cache in [("l2m", 5, None), ("llit", 7, None), ("l2m", 5, tmp_path), ("l2m", 9, tmp_path)]:
+        m = make(name, pool_size=pool, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=3)
+        m.load_dataset, m.cache_dir = loader, cache and str(tmp_path)
+        torch.rand(pool)  # the global stream differs between methods when they pre-train
+        rng_before, torch_before = m.rng.bit_generator.state, torch.get_rng_state()
+        m.begin_sequence(datas)
+        assert m.rng.bit_generator.state == rng_before and torch.equal(torch.get_rng_state(), torch_before)
+        states.append((m.model.state_dict(), m.diagnostics().get("backbone_cache"), m.pretrained_on["key"]))
+    for sd, _, key in states[1:]:
+        assert key == states[0][2]
+        assert all(torch.equal(sd[k], v) for k, v in states[0][0].items())
+    assert [c for _, c, _ in states] == ["miss", "miss", "miss", "hit"]
+    assert len(list((tmp_path / "backbones").glob("*.pt"))) == 1
+    m = make("l2m", pool_size=5, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=4)  # another budget, another key
+    m.load_dataset, m.cache_dir = loader, str(tmp_path)
+    m.begin_sequence(datas)
+    assert m.diagnostics()["backbone_cache"] == "miss" and m.pretrained_on["key"] != states[0][2]
+
+
 def test_l2m_trains_the_pool_at_its_own_learning_rate_under_warm_up(setup):
     datas, make = setup
     m = make("l2m", pool_size=5, pool_lr_scale=30.0)

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from llit_bench.errors import LlitError
 from llit_bench.methods import METHODS
 from llit_bench.protocol import RunConfig, compute_metrics, run
 
@@ -134,6 +135,17 @@ def test_corrupt_checkpoint_is_named(smoke_datasets, tmp_path):
     root, manifest = smoke_datasets
     res = run_cli(_run_args(cfg.out, manifest.parent, "--method", "finetune"), root)
     assert res.returncode == 2 and f"corrupt checkpoint {ckpt}" in res.stderr and "--no-resume" in res.stderr
+
+
+def test_checkpoint_of_other_method_defaults_is_refused(smoke_datasets, tmp_path, monkeypatch):
+    """A default changed between the interruption and the resume: the checkpoint is not finished under it."""
+    from llit_bench.methods import method_class
+
+    cfg = _cfg(smoke_datasets, tmp_path, "ewc", max_steps=20)
+    run(cfg)
+    monkeypatch.setattr(method_class("ewc"), "defaults", method_class("ewc").defaults | {"coef": 1.0})
+    with pytest.raises(LlitError, match="belongs to a different run configuration; delete it or rerun with --no-resume"):
+        run(_cfg(smoke_datasets, tmp_path, "ewc"))
 
 
 def test_mixed_cross_domain_sequence_runs_end_to_end(tmp_path, minari_root):

@@ -61,6 +61,12 @@ class Method:
     load_dataset: Callable[[TaskCard, str], TaskData] | None = None
     """`load(card, quality)` for data outside the sequence (l2m's pre-training set), set by the run:
     its root and manifest checks; None: Minari's default root, unchecked"""
+    sequence_name: str | None = None
+    """the run's sequence (l2m resolves backbone=auto from it), set by the run"""
+    cache_dir: str | None = None
+    """where results that only depend on their inputs' hash may be kept (l2m's pre-trained backbones)"""
+    progress: bool = False
+    """show progress bars of long set-up work (pre-training)"""
 
     def __init__(self, train: TrainConfig, model: DTConfig, dims: SequenceDims, norm: StateNormalizer, seed: int, n_tasks: int = 1):
         self.train_cfg, self.model_cfg, self.dims, self.norm, self.seed, self.n_tasks = train, model, dims, norm, seed, n_tasks

@@ -1,29 +1,46 @@
 """L2M (Schmied et al. 2023): a frozen Decision Transformer modulated by a pool of (IA)^3 vectors.
 
 The pool's mechanics are in `llit_bench/models/pool.py`. What trains when:
-- backbone = "first-task" (default): on the first task the whole DT trains together with the pool
-  (there is no other data to pre-train on); from the second task on, only the pool trains.
 - backbone = "pretrain": before the first task the DT trains alone for `pretrain_steps` on
-  `pretrain_sequence` (default mt40, the MT50 tasks outside cw10, as L2M pre-trains on MT40),
-  then only the pool trains, on every task.
+  `pretrain_sequence` (tasks outside the sequence: mt40 for cw10/cw20, as L2M pre-trains on MT40),
+  then only the pool trains, on every task;
+- backbone = "first-task": on the first task the whole DT trains together with the pool; from the
+  second task on, only the pool trains;
+- backbone = "auto" (default): "pretrain" on a sequence that declares a pre-training set
+  (`PRETRAINING_SETS`: cw10 and cw20 → mt40), else "first-task" (smoke, mixed, single-task).
+The result records the resolved choice. On cw10 lite v3, seed 0, first-task gave P 0.28 and an
+mt40-pretrained backbone P 0.64 (0.40 against 0.66 on each task at the end of its own training).
 When the backbone is frozen, so are its embeddings and action head (L2M's `freeze()`).
+
+The pre-trained backbone is a function of the seed, the model and optimiser settings and the
+pre-training datasets only: it trains a fresh DT initialised as the method's own, under its own
+random streams, so every pool method (l2m, llit, its ablations) of one seed starts from the same
+backbone (paired comparisons) and the backbone can be cached (`<out>/.cache/backbones/`, keyed by
+the sha256 of all of that, the code included). A cache hit gives the same result as a miss.
 The pool trains at `pool_lr_scale` × the learning rate; the default is L2M's 10× (1e-3 against
-1e-4 for fine-tuning), and every committed l2m/llit result used it. On cw10 lite v3, seed 0, the
-mt40-pretrained backbone gave P 0.64 against first-task's 0.28 (0.66 against 0.40 on each task at
-the end of its own training); it is not the default yet because every committed l2m/llit result
-uses first-task, and a new default means rerunning them all. Pool lr 30× was tried only under lite v2.
+1e-4 for fine-tuning), and every committed l2m/llit result used it.
 It knows only the observation window, never the task (no task index).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tqdm.auto import trange
 
+from ..data import windows as windows_module
 from ..data.windows import concat_batches, sample_windows
 from ..errors import LlitError
-from ..models.dt import configure_optimizer, dt_loss
+from ..models import dt as dt_module
+from ..models.dt import DecisionTransformer, configure_optimizer, dt_loss
 from ..models.pool import ModulationPool, state_query
 from .base import Method
 
@@ -33,16 +50,16 @@ class L2M(Method):
     defaults = {
         "pool_size": 30,
         "pull": 0.5,
-        "backbone": "first-task",
-        "pretrain_sequence": "mt40",
+        "backbone": "auto",
+        "pretrain_sequence": "auto",
         "pretrain_steps": 5000,
         "pool_lr_scale": 10.0,
     }
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        if self.extra["backbone"] not in ("first-task", "pretrain"):
-            raise LlitError(f"l2m: backbone must be first-task or pretrain, not {self.extra['backbone']!r}")
+        if self.extra["backbone"] not in ("auto", "first-task", "pretrain"):
+            raise LlitError(f"l2m: backbone must be auto, first-task or pretrain, not {self.extra['backbone']!r}")
         cfg = self.model_cfg
         self.pool = ModulationPool(int(self.extra["pool_size"]), cfg.n_layer, cfg.n_embd, self.query_dim())
         self.pull_sim = torch.zeros(())
@@ -81,6 +98,7 @@ class L2M(Method):
     def begin_sequence(self, datas):
         # kept for the pool-usage diagnostics after training only; training sees one task at a time
         self.sequence_datas = list({d.card.id: d for d in datas}.values())
+        self._resolve_backbone([d.card.id for d in datas])
         if self.extra["backbone"] == "pretrain":
             self._pretrain()
 
@@ -114,7 +132,8 @@ class L2M(Method):
         }
 
     def diagnostics(self):
-        return {"pool_usage": self.pool_usage()} if getattr(self, "sequence_datas", None) else {}
+        out = {"pool_usage": self.pool_usage()} if getattr(self, "sequence_datas", None) else {}
+        return out | ({"backbone_cache": self.backbone_cache} if hasattr(self, "backbone_cache") else {})
 
     def begin_task(self, task, data, steps):
         self.task, self.data, self.task_steps, self.steps_in_task = task, data, steps, 0
@@ -152,40 +171,108 @@ class L2M(Method):
         return self._modulated(states, actions, rtg, timesteps, None, task_index)[0]
 
     # -- pre-training on tasks outside the sequence ---------------------------------------------
+    def _resolve_backbone(self, task_ids: list[str]) -> None:
+        """Turn "auto" into the choice the result records (see the module docstring)."""
+        from ..tasks import PRETRAINING_SETS
+
+        declared = PRETRAINING_SETS.get(self.sequence_name or "")
+        if self.extra["pretrain_sequence"] == "auto":
+            self.extra["pretrain_sequence"] = declared
+        if self.extra["backbone"] == "auto":
+            self.extra["backbone"] = "pretrain" if self.extra["pretrain_sequence"] else "first-task"
+        if self.extra["backbone"] == "pretrain" and not self.extra["pretrain_sequence"]:
+            raise LlitError(
+                f"l2m: sequence {self.sequence_name!r} declares no pre-training set; "
+                "pass --set pretrain_sequence=<sequence> (e.g. mt40) or --set backbone=first-task"
+            )
+        self._set_frozen(self.extra["backbone"] == "pretrain")
+
     def _pretrain(self) -> None:
         from ..data.loading import load_task_data, locate_dataset
         from ..tasks import get_sequence, get_task
 
-        cards = [get_task(t) for t in get_sequence(self.extra["pretrain_sequence"])]
+        seq = self.extra["pretrain_sequence"]
+        cards = [get_task(t) for t in get_sequence(seq)]
         load = self.load_dataset or (lambda c, q: load_task_data(c, locate_dataset(c, q)))
-        datas = [load(c, "expert") for c in cards]
-        self._set_frozen(False)
-        opt = configure_optimizer(self.model.parameters(), self.train_cfg.lr, self.train_cfg.weight_decay)
-        B, n = self.train_cfg.batch_size, len(datas)
-        for step in range(int(self.extra["pretrain_steps"])):
-            lr = self.train_cfg.lr * min(1.0, (step + 1) / max(1, self.train_cfg.warmup_steps))
-            for g in opt.param_groups:
-                g["lr"] = lr
-            pick = self.rng.choice(n, size=B)
-            batch = concat_batches(
-                [
-                    sample_windows(datas[i], int((pick == i).sum()), self.model_cfg.context, self.dims, self.norm, self.rng)
-                    for i in set(pick.tolist())
-                ]
-            )
-            with self.autocast():
-                pred, _ = self.model(batch.states, batch.actions, batch.rtg, batch.timesteps)
-            loss = dt_loss(pred, batch)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.train_cfg.grad_clip)
-            opt.step()
+        try:
+            datas = [load(c, "expert") for c in cards]
+        except LlitError as e:
+            raise LlitError(
+                f"{self.name} pre-trains its backbone on {seq}: {e} (all at once: llit-bench collect --sequence {seq}; "
+                "or --set backbone=first-task)"
+            ) from None
         self.pretrained_on = {
-            "sequence": self.extra["pretrain_sequence"],
+            "sequence": seq,
             "steps": int(self.extra["pretrain_steps"]),
             "datasets": {d.dataset_id: d.sha256 for d in datas},
         }
+        key = self._backbone_key()
+        path = Path(self.cache_dir) / "backbones" / f"{key}.pt" if self.cache_dir else None
+        if path is not None and path.exists():
+            self.model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+            self.backbone_cache = "hit"
+        else:
+            self.model.load_state_dict(self._pretrained_backbone(datas))
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+                torch.save(self.model.state_dict(), tmp)
+                os.replace(tmp, path)  # two runs writing the same key write the same bytes
+            self.backbone_cache = "miss"
+        self.pretrained_on["key"] = key
         self._set_frozen(True)
+
+    def _backbone_key(self) -> str:
+        """sha256 of everything the pre-trained backbone depends on."""
+        code = b"".join(Path(m.__file__).read_bytes() for m in (dt_module, windows_module, sys.modules[__name__]))
+        norm = [self.norm.mean, self.norm.std] + [a for k in sorted(self.norm.by_domain) for a in self.norm.by_domain[k]]
+        what = {
+            "seed": self.seed,
+            "model": asdict(self.model_cfg),
+            "dims": asdict(self.dims),
+            "train": {k: getattr(self.train_cfg, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "batch_size")},
+            "bf16": bool(self.use_amp),
+            "pretrained_on": {k: self.pretrained_on[k] for k in ("sequence", "steps", "datasets")},
+            "norm": hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in norm)).hexdigest(),
+            "torch": torch.__version__,
+            "code": hashlib.sha256(code).hexdigest(),
+        }
+        return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:32]
+
+    def _pretrained_backbone(self, datas) -> dict[str, torch.Tensor]:
+        """A fresh DT, initialised as Method.__init__ initialises the method's own, trained on `datas`
+        under its own random streams, so nothing the method built before changes it."""
+        B, n, cfg = self.train_cfg.batch_size, len(datas), self.train_cfg
+        rng = np.random.default_rng([self.seed, 3])
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.seed)
+            model = DecisionTransformer(self.model_cfg)
+            torch.manual_seed(self.seed + 3_000_017)  # dropout
+            opt = configure_optimizer(model.parameters(), cfg.lr, cfg.weight_decay)
+            for step in trange(
+                int(self.extra["pretrain_steps"]),
+                desc=f"pre-training on {self.extra['pretrain_sequence']}",
+                disable=not self.progress,
+                leave=False,
+            ):
+                lr = cfg.lr * min(1.0, (step + 1) / max(1, cfg.warmup_steps))
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                pick = rng.choice(n, size=B)
+                batch = concat_batches(
+                    [
+                        sample_windows(datas[i], int((pick == i).sum()), self.model_cfg.context, self.dims, self.norm, rng)
+                        for i in np.unique(pick)
+                    ]
+                )
+                with self.autocast():
+                    pred, _ = model(batch.states, batch.actions, batch.rtg, batch.timesteps)
+                loss = dt_loss(pred, batch)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                opt.step()
+        return model.state_dict()
 
     # -- checkpoints and provenance -------------------------------------------------------------
     def extra_state(self):

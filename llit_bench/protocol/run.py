@@ -118,6 +118,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     model_cfg = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
     method = cls(TrainConfig(batch_size=proto.batch_size, extra=dict(cfg.extra)), model_cfg, dims, norm, cfg.seed, n_tasks=n_tasks)
     method.load_dataset = load_dataset  # data outside the sequence (l2m's pre-training set), same checks
+    method.sequence_name, method.cache_dir, method.progress = cfg.sequence, str(Path(cfg.out) / ".cache"), cfg.progress
     t0 = time.perf_counter()
     method.begin_sequence(datas)
     sequence_setup_seconds = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
@@ -239,8 +240,16 @@ def run(cfg: RunConfig) -> dict[str, Any]:
 
 
 def _identity(cfg: RunConfig, proto) -> dict:
-    """What must match for a checkpoint to be resumed."""
-    return {"method": cfg.method, "sequence": cfg.sequence, "protocol": [proto.id, proto.version], "seed": cfg.seed, "extra": cfg.extra}
+    """What must match for a checkpoint to be resumed: the method's defaults too, so a checkpoint
+    written before a default changed is refused rather than finished under the new one."""
+    return {
+        "method": cfg.method,
+        "sequence": cfg.sequence,
+        "protocol": [proto.id, proto.version],
+        "seed": cfg.seed,
+        "extra": cfg.extra,
+        "defaults": method_class(cfg.method).defaults,
+    }
 
 
 def summary_table(result: dict) -> str:

@@ -28,6 +28,9 @@ SEQUENCES: dict[str, tuple[str, ...]] = {
     "mujoco": tuple(list_tasks("mujoco")),
 }
 
+# the data a pre-trained backbone (l2m, llit) learns from before a sequence: never a task of it
+PRETRAINING_SETS: dict[str, str] = {"cw10": "mt40", "cw20": "mt40"}
+
 SEQUENCE_DOCS = {
     "cw10": "Continual World's ten tasks, in its order (Meta-World v3, not comparable to CW's v1 numbers)",
     "cw20": "cw10 twice",
