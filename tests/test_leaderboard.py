@@ -76,6 +76,12 @@ def test_valid_submission_passes_and_edits_are_named(submission, tmp_path):
     assert any(
         p.startswith("runs[2].protocol.version: 0, but protocol smoke is version") for p in submission_problems(old_proto, manifests)
     )
+    mixed = copy.deepcopy(sub)
+    mixed["runs"][1]["method"]["config"]["train"]["lr"] = 1e-3
+    mixed["runs"][2]["run_config"]["extra"] = {"coef": 1.0}
+    problems = submission_problems(mixed, manifests)
+    assert "runs[1]: settings differ from runs[0]'s in method.config.train; a submission holds one configuration" in " ".join(problems)
+    assert any(p.startswith("runs[2]: settings differ from runs[0]'s in run_config.extra;") for p in problems)
     two_seeds = copy.deepcopy(sub)
     two_seeds["runs"] = two_seeds["runs"][:2]
     assert "runs: 2 seed(s); a submission needs at least 3" in submission_problems(two_seeds, manifests)

@@ -8,6 +8,7 @@ submission holds one method, sequence and protocol, and at least MIN_SEEDS disti
 
 from __future__ import annotations
 
+import copy
 import json
 from importlib import resources
 from pathlib import Path
@@ -98,12 +99,33 @@ def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_se
             expected = sub[field.split(".")[0]]
             if value != expected:
                 out.append(f"runs[{i}].{field}: {value}, but the submission is for {expected}")
+    reference = _configuration(sub["runs"][0])
+    for i, r in enumerate(sub["runs"][1:], start=1):
+        differ = sorted(k for k in reference.keys() | _configuration(r).keys() if reference.get(k) != _configuration(r).get(k))
+        if differ:
+            out.append(
+                f"runs[{i}]: settings differ from runs[0]'s in {', '.join(differ)}; a submission holds one configuration "
+                "(pack only runs made with the same method settings)"
+            )
     seeds = [r["seed"] for r in sub["runs"]]
     if len(set(seeds)) != len(seeds):
         out.append(f"runs: seeds repeat ({seeds})")
     if len(set(seeds)) < min_seeds:
         out.append(f"runs: {len(set(seeds))} seed(s); a submission needs at least {min_seeds}")
     return out
+
+
+def _configuration(run: dict) -> dict:
+    """What must be the same in every run of a submission: the method's settings and overrides, not
+    what depends on the seed (the pre-trained backbone's cache key has the seed in it)."""
+    config = copy.deepcopy(run["method"].get("config", {}))
+    if isinstance(config.get("pretrained_on"), dict):
+        config["pretrained_on"].pop("key", None)
+    return {
+        **{f"method.config.{k}": v for k, v in config.items()},
+        "run_config.extra": run.get("run_config", {}).get("extra", {}),
+        "protocol.version": run["protocol"].get("version"),
+    }
 
 
 def validate_file(path: Path, manifest_dir: str | Path = "datasets") -> list[str]:
