@@ -16,7 +16,7 @@ The pre-trained backbone is a function of the seed, the model and optimiser sett
 pre-training datasets only: it trains a fresh DT initialised as the method's own, under its own
 random streams, so every pool method (l2m, llit, its ablations) of one seed starts from the same
 backbone (paired comparisons) and the backbone can be cached (`<out>/.cache/backbones/`, keyed by
-the sha256 of all of that, the code included). A cache hit gives the same result as a miss.
+the sha256 of all of that and of llit_bench's source). A cache hit gives the same result as a miss.
 The pool trains at `pool_lr_scale` × the learning rate; the default is L2M's 10× (1e-3 against
 1e-4 for fine-tuning), and every committed l2m/llit result used it.
 It knows only the observation window, never the task (no task index).
@@ -27,7 +27,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import sys
 from dataclasses import asdict
 from pathlib import Path
 
@@ -36,10 +35,8 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import trange
 
-from ..data import windows as windows_module
 from ..data.windows import concat_batches, sample_windows
 from ..errors import LlitError
-from ..models import dt as dt_module
 from ..models.dt import DecisionTransformer, configure_optimizer, dt_loss
 from ..models.pool import ModulationPool, state_query
 from .base import Method
@@ -224,7 +221,8 @@ class L2M(Method):
 
     def _backbone_key(self) -> str:
         """sha256 of everything the pre-trained backbone depends on."""
-        code = b"".join(Path(m.__file__).read_bytes() for m in (dt_module, windows_module, sys.modules[__name__]))
+        package = Path(__file__).resolve().parents[1]  # all of llit_bench: loading, windows, model, loop
+        code = b"".join(p.relative_to(package).as_posix().encode() + p.read_bytes() for p in sorted(package.rglob("*.py")))
         norm = [self.norm.mean, self.norm.std] + [a for k in sorted(self.norm.by_domain) for a in self.norm.by_domain[k]]
         what = {
             "seed": self.seed,
