@@ -101,7 +101,8 @@ def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_se
                 out.append(f"runs[{i}].{field}: {value}, but the submission is for {expected}")
     reference = _configuration(sub["runs"][0])
     for i, r in enumerate(sub["runs"][1:], start=1):
-        differ = sorted(k for k in reference.keys() | _configuration(r).keys() if reference.get(k) != _configuration(r).get(k))
+        config = _configuration(r)
+        differ = sorted(k for k in reference.keys() | config.keys() if reference.get(k) != config.get(k))
         if differ:
             out.append(
                 f"runs[{i}]: settings differ from runs[0]'s in {', '.join(differ)}; a submission holds one configuration "

@@ -25,8 +25,6 @@ It knows only the observation window, never the task (no task index).
 from __future__ import annotations
 
 import hashlib
-import json
-import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -39,6 +37,7 @@ from ..data.windows import concat_batches, sample_windows
 from ..errors import LlitError
 from ..models.dt import DecisionTransformer, configure_optimizer, dt_loss
 from ..models.pool import ModulationPool, state_query
+from ..provenance import atomic_torch_save, stable_hash
 from .base import Method
 
 
@@ -95,7 +94,7 @@ class L2M(Method):
     def begin_sequence(self, datas):
         # kept for the pool-usage diagnostics after training only; training sees one task at a time
         self.sequence_datas = list({d.card.id: d for d in datas}.values())
-        self._resolve_backbone([d.card.id for d in datas])
+        self._resolve_backbone()
         if self.extra["backbone"] == "pretrain":
             self._pretrain()
 
@@ -168,7 +167,7 @@ class L2M(Method):
         return self._modulated(states, actions, rtg, timesteps, None, task_index)[0]
 
     # -- pre-training on tasks outside the sequence ---------------------------------------------
-    def _resolve_backbone(self, task_ids: list[str]) -> None:
+    def _resolve_backbone(self) -> None:
         """Turn "auto" into the choice the result records (see the module docstring)."""
         from ..tasks import PRETRAINING_SETS
 
@@ -182,7 +181,6 @@ class L2M(Method):
                 f"l2m: sequence {self.sequence_name!r} declares no pre-training set; "
                 "pass --set pretrain_sequence=<sequence> (e.g. mt40) or --set backbone=first-task"
             )
-        self._set_frozen(self.extra["backbone"] == "pretrain")
 
     def _pretrain(self) -> None:
         from ..data.loading import load_task_data, locate_dataset
@@ -211,10 +209,7 @@ class L2M(Method):
         else:
             self.model.load_state_dict(self._pretrained_backbone(datas))
             if path is not None:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-                torch.save(self.model.state_dict(), tmp)
-                os.replace(tmp, path)  # two runs writing the same key write the same bytes
+                atomic_torch_save(path, self.model.state_dict())  # two runs writing one key write the same bytes
             self.backbone_cache = "miss"
         self.pretrained_on["key"] = key
         self._set_frozen(True)
@@ -235,7 +230,7 @@ class L2M(Method):
             "torch": torch.__version__,
             "code": hashlib.sha256(code).hexdigest(),
         }
-        return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:32]
+        return stable_hash(what, 32)
 
     def _pretrained_backbone(self, datas) -> dict[str, torch.Tensor]:
         """A fresh DT, initialised as Method.__init__ initialises the method's own, trained on `datas`

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -23,7 +22,7 @@ from ..eval import EnvPool, evaluate, evaluation_episodes
 from ..manifest import manifest_hashes
 from ..methods import TrainConfig, method_class
 from ..models.dt import DTConfig
-from ..provenance import atomic_write_text, command_line, git_revision, hardware, package_versions
+from ..provenance import atomic_torch_save, atomic_write_text, command_line, git_revision, hardware, package_versions
 from ..tasks import TaskCard, get_sequence, get_task
 from .metrics import compute_metrics
 from .spec import load_protocol
@@ -64,12 +63,6 @@ class RunConfig:
 
     def run_dir(self) -> Path:
         return Path(self.out) / self.sequence / self.protocol / self.method / f"seed{self.seed}"
-
-
-def _save_checkpoint(path: Path, state: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
 
 
 def _load_checkpoint(path: Path) -> dict:
@@ -175,7 +168,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
                     if step + 1 == delta:
                         method.end_task(t, datas[t])
                         state["task"], state["step"] = t + 1, 0
-                    _save_checkpoint(ckpt_path, {"config": _identity(cfg, proto), "progress": state, "method": method.state_dict()})
+                    atomic_torch_save(ckpt_path, {"config": _identity(cfg, proto), "progress": state, "method": method.state_dict()})
                     t_seg, seg_steps = time.perf_counter(), 0
             if stopped_early:
                 break
@@ -225,7 +218,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
         "run_config": {k: v for k, v in asdict(cfg).items() if k not in ("progress",)},
     }
     atomic_write_text(result_path, json.dumps(result, indent=1) + "\n")
-    torch.save(method.model.state_dict(), run_dir / "model.pt")
+    atomic_torch_save(run_dir / "model.pt", method.model.state_dict())
     try:
         from .plots import plot_success
 
