@@ -126,6 +126,7 @@ def test_verify_passes_and_a_tampered_matrix_fails(submission, tmp_path):
     good = _write(tmp_path, sub)
     rec = verify(good, seed=0, root=str(root), tolerance=0.0, manifest_dir=str(manifests), write=True)
     assert rec["passed"] and rec["max_abs_diff"] == 0.0
+    assert rec["run_git_revision"] == sub["runs"][0]["git_revision"] and "git_revision" in rec
     assert json.loads(good.read_text())["verified"]["passed"] is True
     bad = copy.deepcopy(sub)
     r = bad["runs"][0]

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LlitError
-from ..provenance import atomic_write_text, hardware
+from ..provenance import atomic_write_text, git_revision, hardware
 from .validate import read_json, submission_problems
 
 DEFAULT_TOLERANCE = 0.2
@@ -89,6 +89,9 @@ def verify(
         "tolerance": tolerance,
         "passed": diff <= tolerance,
         "hardware": hardware().get("cpu"),
+        # a rerun on other code can pass only by tolerance: say which code ran, next to the run's
+        "git_revision": git_revision(),
+        "run_git_revision": recorded.get("git_revision"),
         "date": datetime.now(timezone.utc).date().isoformat(),
     }
     if write and record["passed"]:
