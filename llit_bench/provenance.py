@@ -9,6 +9,7 @@ import platform
 import shlex
 import subprocess
 import sys
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -77,21 +78,23 @@ def stable_hash(obj: Any, n: int = 12) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:n]
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write a file so that readers see the old or the new content, never a half-written one."""
+def _atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> None:
+    """`write` a temporary file next to `path`, then rename it over `path`: readers see the old or
+    the new file, never a half-written one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
+    write(tmp)
     os.replace(tmp, path)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write a text file atomically (see `_atomic_write`)."""
+    _atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
-    """`torch.save` so that readers see the old or the new file, never a half-written one."""
+    """`torch.save` atomically (see `_atomic_write`)."""
     import torch
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    _atomic_write(path, lambda tmp: torch.save(obj, tmp))
