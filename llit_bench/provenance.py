@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -36,8 +37,12 @@ def command_line() -> str:
     return shlex.join(argv)
 
 
+@functools.cache
 def git_revision() -> str | None:
-    """Commit of the checkout llit-bench runs from, if it is one (with `-dirty` when modified)."""
+    """Commit of the checkout llit-bench runs from, if it is one (with `-dirty` when modified).
+
+    Read once per process: a long job calls it when it starts, so it records the code it was
+    loaded from, not a commit made in the checkout while it ran."""
     root = Path(__file__).resolve().parent.parent
     if not (root / ".git").exists():
         return None

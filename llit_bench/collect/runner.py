@@ -235,6 +235,7 @@ def finish_job(job: TaskJob, cfg: CollectConfig, elapsed: float) -> dict[str, An
 def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
     """Collect every task of `cfg`; returns a summary per dataset written. Ctrl-C keeps finished chunks."""
     cfg.validate()
+    git_revision()  # the code this collection was loaded from, read before the checkout can move on
     clean_staging(cfg.root)
     jobs, kept = plan_jobs(cfg)
     for did in kept:

@@ -49,6 +49,7 @@ def verify(
     """Re-run one seed from its recorded config; returns the verification record."""
     from ..protocol import RunConfig, run
 
+    git_revision()  # read now: the rerun takes as long as the run, and the checkout may move on
     sub = read_json(path)
     problems = submission_problems(sub, manifest_dir)
     if problems:

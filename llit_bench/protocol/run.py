@@ -90,6 +90,7 @@ def dataset_loader(cfg: RunConfig, hashes: dict[str, str]) -> Callable[[TaskCard
 def run(cfg: RunConfig) -> dict[str, Any]:
     """Train `cfg.method` through the sequence under the protocol; returns the result dict."""
     t_start = time.perf_counter()
+    git_revision()  # the code this process was loaded from, before the checkout can move on
     cls = method_class(cfg.method)
     tasks = list(get_sequence(cfg.sequence))
     proto = load_protocol(cfg.protocol, cfg.sequence)
