@@ -268,6 +268,14 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
             f"{args.files[0]}: seed {rec['seed']} rerun, max |Δ success| = {rec['max_abs_diff']} (tolerance {rec['tolerance']}): {'PASSED' if rec['passed'] else 'FAILED'}"
         )
         return 0 if rec["passed"] else 1
+    if args.action == "compare":
+        if len(args.files) != 2:
+            raise LlitError("leaderboard compare: give two sides, each a submission, a result file or a quoted glob of result files")
+        from .protocol.transfer import load_references
+
+        a, b = (lb.runs_of(f, args.manifest_dir) for f in args.files)
+        print(lb.format_comparison(lb.compare(a, b, load_references(args.references, args.manifest_dir))))
+        return 0
     raise LlitError(f"unknown leaderboard action {args.action!r}")
 
 
@@ -358,14 +366,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--show", action="store_true", help="print every task even when there are many")
     p.set_defaults(func=_cmd_infer)
 
-    p = sub.add_parser("leaderboard", help="validate, pack, build and verify leaderboard submissions")
-    p.add_argument("action", choices=["validate", "pack", "build", "verify"])
-    p.add_argument("files", nargs="*", help="validate: result or submission files; pack: result files; verify: one submission")
+    p = sub.add_parser("leaderboard", help="validate, pack, build, verify and compare leaderboard submissions")
+    p.add_argument("action", choices=["validate", "pack", "build", "verify", "compare"])
+    p.add_argument(
+        "files",
+        nargs="*",
+        help="validate: result or submission files; pack: result files; verify: one submission; "
+        "compare: two sides, each a submission, a result file or a quoted glob of result files",
+    )
     p.add_argument("--manifest-dir", default="datasets")
     p.add_argument("--submissions", default="leaderboards/submissions", help="build: where the submissions are")
     p.add_argument("--out", default="leaderboards", help="build: where the boards go")
     p.add_argument("--html", action="store_true", help="build: an HTML page as well")
-    p.add_argument("--references", default="leaderboards/references", help="build: single-task results for forward transfer")
+    p.add_argument("--references", default="leaderboards/references", help="build, compare: single-task results for forward transfer")
     p.add_argument("-o", "--output", help="pack: the submission file to write")
     p.add_argument("--submitter", default="llit-bench developers", help="pack: who submits")
     p.add_argument("--code", default="https://github.com/llit-bench/llit-bench", help="pack: link to the code that made the runs")

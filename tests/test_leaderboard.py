@@ -203,3 +203,52 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
     _write(refs, run, "c.json")
     with pytest.raises(LlitError, match=r"c\.json: a forward-transfer reference is a single-task run"):
         load_references(refs, manifests)
+
+
+def test_sign_flip_p_is_exact():
+    from llit_bench.leaderboard import sign_flip_p
+
+    assert sign_flip_p([1.0, 1.0, 1.0]) == 0.25  # 3 seeds, all one way: the smallest p there is
+    assert sign_flip_p([3.0, 1.0, 2.0, 2.0]) == 0.125
+    assert sign_flip_p([2.0, -1.0, 1.0]) == 0.75  # |±2 ±1 ±1| ≥ 2 in 6 of the 8 patterns
+    assert sign_flip_p([1.0, -1.0]) == 1.0 and sign_flip_p([0.0, 0.0, 0.0]) == 1.0
+    with pytest.raises(LlitError, match="more than 16"):
+        sign_flip_p(np.ones(17))
+
+
+def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
+    from llit_bench.leaderboard import compare, format_comparison, runs_of
+
+    from .conftest import REPO
+
+    subs = REPO / "leaderboards" / "submissions"
+    a, b = runs_of(str(subs / "agem-smoke-smoke.json")), runs_of(str(subs / "finetune-smoke-smoke.json"))
+    c = compare(a, b)
+    assert (c["A"], c["B"], c["seeds"], c["protocol"]) == ("agem", "finetune", [0, 1, 2], f"smoke v{a[0]['protocol']['version']}")
+    for m in ("P", "F", "G"):
+        by_a, by_b = ({r["seed"]: r["metrics"][m] for r in runs} for runs in (a, b))
+        d = np.array([by_a[s] - by_b[s] for s in (0, 1, 2)])
+        r = c["metrics"][m]
+        assert np.allclose(r["diff"], d) and np.isclose(r["mean"], d.mean()) and np.isclose(r["std"], d.std(ddof=1))
+        assert r["interval"][0] <= r["mean"] <= r["interval"][1]
+        assert r["A_better"] == int(((d < 0) if m in ("F", "G") else (d > 0)).sum())
+        assert r["p"] >= 0.25  # three seeds: never below 2 / 2^3
+    assert "smallest possible p is 0.25" in format_comparison(c)
+    # a quoted glob of result files is the same side as the submission that holds them
+    for r in a:
+        (tmp_path / f"agem-seed{r['seed']}.json").write_text(json.dumps(r))
+    assert compare(runs_of(str(tmp_path / "agem-seed*.json")), b)["metrics"] == c["metrics"]
+    # like with like only; seeds in common; one run per seed
+    other = copy.deepcopy(b)
+    for r in other:
+        r["protocol"]["version"] += 1
+    with pytest.raises(LlitError, match="different sequences or protocol versions"):
+        compare(a, other)
+    with pytest.raises(LlitError, match="no seed in common"):
+        compare(a[:1], [r for r in b if r["seed"] != a[0]["seed"]])
+    with pytest.raises(LlitError, match="two runs of one seed"):
+        compare(a + a[:1], b)
+    with pytest.raises(LlitError, match="names no file"):
+        runs_of(str(tmp_path / "nothing-*.json"))
+    out = run_cli(["leaderboard", "compare", str(subs / "agem-smoke-smoke.json"), str(subs / "finetune-smoke-smoke.json")], tmp_path)
+    assert out.returncode == 0 and out.stdout.startswith("agem − finetune on smoke · smoke v") and "sign-flip p" in out.stdout

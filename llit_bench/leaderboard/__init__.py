@@ -1,7 +1,19 @@
-"""Leaderboards: validate results and submissions, build the boards, pack and verify submissions."""
+"""Leaderboards: validate results and submissions, build the boards, pack, verify and compare submissions."""
 
 from .build import build
+from .compare import compare, format_comparison, runs_of, sign_flip_p
 from .validate import result_problems, submission_problems, validate_file
 from .verify import pack, verify
 
-__all__ = ["build", "pack", "result_problems", "submission_problems", "validate_file", "verify"]
+__all__ = [
+    "build",
+    "compare",
+    "format_comparison",
+    "pack",
+    "result_problems",
+    "runs_of",
+    "sign_flip_p",
+    "submission_problems",
+    "validate_file",
+    "verify",
+]

@@ -1,0 +1,128 @@
+"""Paired comparison of two methods on the seeds they share: per-seed differences A − B.
+
+A seed fixes the model's initialisation, the batch order and the evaluation episodes, and the
+pool methods (l2m, llit and its ablations) of one seed start from one pre-trained backbone (the
+same cache key). Differences taken seed by seed therefore vary less than a difference of two
+means, and they are what an ablation asks about ("does the language help llit on these seeds?").
+
+Per metric: the mean and sample std of the differences, their 90 % percentile-bootstrap interval
+(as the boards), how many seeds A is better on, and the exact two-sided sign-flip test (under "no
+difference" each difference is as likely positive as negative, so all 2^n sign patterns are
+equally likely). Its smallest possible p is 2 / 2^n: 0.25 for 3 seeds, so three seeds can never
+separate two methods at 0.05, whatever the effect. The report says so rather than let a table of
+means suggest more.
+"""
+
+from __future__ import annotations
+
+import glob
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LlitError
+from ..protocol.transfer import forward_transfer_of
+from .build import bootstrap_interval
+from .validate import read_json, result_problems
+
+LOWER_IS_BETTER = {"P": False, "F": True, "G": True, "FT": False}
+MAX_EXACT_SEEDS = 16  # 2^16 sign patterns; beyond that the test would need sampling
+
+
+def runs_of(spec: str, manifest_dir: str | Path = "datasets") -> list[dict]:
+    """The validated runs named by `spec`: a submission file, one result file, or a glob of result files."""
+    paths = [Path(spec)] if Path(spec).is_file() else [Path(p) for p in sorted(glob.glob(spec))]
+    if not paths:
+        raise LlitError(f"compare: {spec!r} names no file; give a submission, a result file or a quoted glob of result files")
+    runs = []
+    for path in paths:
+        doc = read_json(path)
+        for run in doc["runs"] if "runs" in doc else [doc]:
+            problems = result_problems(run, manifest_dir)
+            if problems:
+                raise LlitError(f"{path}: {problems[0]} (llit-bench leaderboard validate {path})")
+            runs.append(run)
+    return runs
+
+
+def sign_flip_p(diffs: np.ndarray) -> float:
+    """Exact two-sided p of the mean difference under random signs (1.0 when every difference is 0)."""
+    d = np.asarray(diffs, dtype=float)
+    if len(d) > MAX_EXACT_SEEDS:
+        raise LlitError(f"compare: the exact sign-flip test enumerates 2^n patterns; {len(d)} seeds is more than {MAX_EXACT_SEEDS}")
+    observed = abs(d.mean())
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(d))))  # (2^n, n)
+    return float((np.abs((signs * d).mean(1)) >= observed - 1e-12).mean())
+
+
+def _identity(run: dict) -> tuple:
+    return run["sequence"]["name"], run["protocol"]["id"], run["protocol"]["version"]
+
+
+def _backbone(run: dict) -> str | None:
+    return (run["method"]["config"].get("pretrained_on") or {}).get("key")
+
+
+def compare(runs_a: list[dict], runs_b: list[dict], references: dict | None = None) -> dict:
+    """Per-seed differences A − B of P, F, G (and FT where both have it) over the seeds both have."""
+    ids = {_identity(r) for r in runs_a + runs_b}
+    if len(ids) != 1:
+        found = ", ".join(f"{s} · {p} v{v}" for s, p, v in sorted(ids))
+        raise LlitError(f"compare: the runs are on different sequences or protocol versions ({found}); compare like with like")
+    by_a, by_b = ({r["seed"]: r for r in runs} for runs in (runs_a, runs_b))
+    for name, runs, by in (("A", runs_a, by_a), ("B", runs_b, by_b)):
+        if len(by) != len(runs):
+            raise LlitError(f"compare: side {name} has two runs of one seed; give each seed once")
+    seeds = sorted(set(by_a) & set(by_b))
+    if not seeds:
+        raise LlitError(f"compare: no seed in common (A has {sorted(by_a)}, B has {sorted(by_b)})")
+    sequence, protocol, version = ids.pop()
+    out = {
+        "A": runs_a[0]["method"]["name"],
+        "B": runs_b[0]["method"]["name"],
+        "sequence": sequence,
+        "protocol": f"{protocol} v{version}",
+        "seeds": seeds,
+        "same_backbone": [_backbone(by_a[s]) is not None and _backbone(by_a[s]) == _backbone(by_b[s]) for s in seeds],
+        "metrics": {},
+    }
+    values = {m: ([by_a[s]["metrics"][m] for s in seeds], [by_b[s]["metrics"][m] for s in seeds]) for m in ("P", "F", "G")}
+    if references:
+        fa, fb = ([forward_transfer_of(by[s], references) for s in seeds] for by in (by_a, by_b))
+        if all(x is not None for x in fa + fb):
+            values["FT"] = (fa, fb)
+    for m, (va, vb) in values.items():
+        d = np.array(va, dtype=float) - np.array(vb, dtype=float)
+        better = d < 0 if LOWER_IS_BETTER[m] else d > 0
+        out["metrics"][m] = {
+            "A": float(np.mean(va)),
+            "B": float(np.mean(vb)),
+            "diff": d.tolist(),
+            "mean": float(d.mean()),
+            "std": float(d.std(ddof=1)) if len(d) > 1 else 0.0,
+            "interval": bootstrap_interval(d),
+            "A_better": int(better.sum()),
+            "p": sign_flip_p(d),
+        }
+    return out
+
+
+def format_comparison(c: dict) -> str:
+    n = len(c["seeds"])
+    shared = sum(c["same_backbone"])
+    backbone = f"; the same pre-trained backbone on {shared} of {n}" if shared else ""
+    lines = [
+        f"{c['A']} − {c['B']} on {c['sequence']} · {c['protocol']}, seeds {', '.join(map(str, c['seeds']))}{backbone}",
+        f"{'metric':6s} {'A':>7s} {'B':>7s} {'A − B, mean ± std':>19s} {'90 % interval':>17s} {'A better':>9s} {'sign-flip p':>11s}",
+    ]
+    for m, r in c["metrics"].items():
+        lo, hi = r["interval"]
+        arrow = "(lower is better)" if LOWER_IS_BETTER[m] else ""
+        lines.append(
+            f"{m:6s} {r['A']:7.3f} {r['B']:7.3f} {r['mean']:+9.3f} ± {r['std']:.3f}   [{lo:+.3f}, {hi:+.3f}] {r['A_better']:4d} of {n} {r['p']:11.3f} {arrow}".rstrip()
+        )
+    floor = 2 / 2**n
+    if floor > 0.05:
+        lines.append(f"With {n} seeds the smallest possible p is {floor:.3g}: no difference can reach p < 0.05; run more seeds.")
+    return "\n".join(lines)
