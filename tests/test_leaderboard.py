@@ -233,7 +233,7 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
         assert r["interval"][0] <= r["mean"] <= r["interval"][1]
         assert r["A_better"] == int(((d < 0) if m in ("F", "G") else (d > 0)).sum())
         assert r["p"] >= 0.25  # three seeds: never below 2 / 2^3
-    assert "smallest possible p is 0.25" in format_comparison(c)
+    assert "smallest possible p is 0.25" in format_comparison(c) and "too narrow to trust" in format_comparison(c)
     # a quoted glob of result files is the same side as the submission that holds them
     for r in a:
         (tmp_path / f"agem-seed{r['seed']}.json").write_text(json.dumps(r))

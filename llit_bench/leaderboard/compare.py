@@ -9,8 +9,8 @@ Per metric: the mean and sample std of the differences, their 90 % percentile-bo
 (as the boards), how many seeds A is better on, and the exact two-sided sign-flip test (under "no
 difference" each difference is as likely positive as negative, so all 2^n sign patterns are
 equally likely). Its smallest possible p is 2 / 2^n: 0.25 for 3 seeds, so three seeds can never
-separate two methods at 0.05, whatever the effect. The report says so rather than let a table of
-means suggest more.
+separate two methods at 0.05, whatever the effect; and a percentile bootstrap of so few values
+covers too little. The report says both rather than let a table of means suggest more.
 """
 
 from __future__ import annotations
@@ -125,4 +125,8 @@ def format_comparison(c: dict) -> str:
     floor = 2 / 2**n
     if floor > 0.05:
         lines.append(f"With {n} seeds the smallest possible p is {floor:.3g}: no difference can reach p < 0.05; run more seeds.")
+    if n < 5:  # a percentile bootstrap of n values has few distinct means and covers too little
+        lines.append(
+            f"A bootstrap interval of {n} seeds is too narrow to trust; read it as a range of the seeds, not a confidence interval."
+        )
     return "\n".join(lines)
