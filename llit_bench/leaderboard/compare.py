@@ -118,9 +118,9 @@ def format_comparison(c: dict) -> str:
     ]
     for m, r in c["metrics"].items():
         lo, hi = r["interval"]
-        arrow = "(lower is better)" if LOWER_IS_BETTER[m] else ""
+        direction = "(lower is better)" if LOWER_IS_BETTER[m] else ""
         lines.append(
-            f"{m:6s} {r['A']:7.3f} {r['B']:7.3f} {r['mean']:+9.3f} ± {r['std']:.3f}   [{lo:+.3f}, {hi:+.3f}] {r['A_better']:4d} of {n} {r['p']:11.3f} {arrow}".rstrip()
+            f"{m:6s} {r['A']:7.3f} {r['B']:7.3f} {r['mean']:+9.3f} ± {r['std']:.3f}   [{lo:+.3f}, {hi:+.3f}] {r['A_better']:4d} of {n} {r['p']:11.3f} {direction}".rstrip()
         )
     floor = 2 / 2**n
     if floor > 0.05:
