@@ -234,6 +234,13 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
         assert r["A_better"] == int(((d < 0) if m in ("F", "G") else (d > 0)).sum())
         assert r["p"] >= 0.25  # three seeds: never below 2 / 2^3
     assert "smallest possible p is 0.25" in format_comparison(c) and "too narrow to trust" in format_comparison(c)
+    # a difference of float noise (0.56 against 0.5599999999999999, as stored results hold) is a tie, not a win
+    noisy = copy.deepcopy(a)
+    for ra, rb in zip(sorted(noisy, key=lambda r: r["seed"]), sorted(b, key=lambda r: r["seed"])):
+        ra["metrics"]["P"] = rb["metrics"]["P"] + (1e-16 if ra["seed"] != 2 else 0.1)
+    t = compare(noisy, b)["metrics"]["P"]
+    assert (t["A_better"], t["tied"]) == (1, 2) and t["diff"][:2] == [0.0, 0.0] and t["p"] == 1.0
+    assert "P " in format_comparison(compare(noisy, b)) and "(2 tied)" in format_comparison(compare(noisy, b))
     # a quoted glob of result files is the same side as the submission that holds them
     for r in a:
         (tmp_path / f"agem-seed{r['seed']}.json").write_text(json.dumps(r))

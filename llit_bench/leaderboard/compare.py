@@ -28,6 +28,9 @@ from .validate import read_json, result_problems
 
 LOWER_IS_BETTER = {"P": False, "F": True, "G": True, "FT": False}
 MAX_EXACT_SEEDS = 16  # 2^16 sign patterns; beyond that the test would need sampling
+# Metrics are means of episode successes, stored as floats: 0.56 against 0.5599999999999999 is a tie,
+# not a win. Differences smaller than this are set to 0 before anything is counted.
+TIE = 1e-9
 
 
 def runs_of(spec: str, manifest_dir: str | Path = "datasets") -> list[dict]:
@@ -94,6 +97,7 @@ def compare(runs_a: list[dict], runs_b: list[dict], references: dict | None = No
             values["FT"] = (fa, fb)
     for m, (va, vb) in values.items():
         d = np.array(va, dtype=float) - np.array(vb, dtype=float)
+        d[np.abs(d) < TIE] = 0.0
         better = d < 0 if LOWER_IS_BETTER[m] else d > 0
         out["metrics"][m] = {
             "A": float(np.mean(va)),
@@ -103,6 +107,7 @@ def compare(runs_a: list[dict], runs_b: list[dict], references: dict | None = No
             "std": float(d.std(ddof=1)) if len(d) > 1 else 0.0,
             "interval": bootstrap_interval(d),
             "A_better": int(better.sum()),
+            "tied": int((d == 0).sum()),
             "p": sign_flip_p(d),
         }
     return out
@@ -118,9 +123,10 @@ def format_comparison(c: dict) -> str:
     ]
     for m, r in c["metrics"].items():
         lo, hi = r["interval"]
-        direction = "(lower is better)" if LOWER_IS_BETTER[m] else ""
+        notes = ["lower is better"] * LOWER_IS_BETTER[m] + [f"{r['tied']} tied"] * bool(r["tied"])
         lines.append(
-            f"{m:6s} {r['A']:7.3f} {r['B']:7.3f} {r['mean']:+9.3f} ± {r['std']:.3f}   [{lo:+.3f}, {hi:+.3f}] {r['A_better']:4d} of {n} {r['p']:11.3f} {direction}".rstrip()
+            f"{m:6s} {r['A']:7.3f} {r['B']:7.3f} {r['mean']:+9.3f} ± {r['std']:.3f}   [{lo:+.3f}, {hi:+.3f}] {r['A_better']:4d} of {n} {r['p']:11.3f}"
+            + (f" ({'; '.join(notes)})" if notes else "")
         )
     floor = 2 / 2**n
     if floor > 0.05:
