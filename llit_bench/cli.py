@@ -263,10 +263,17 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         print(args.output)
         return 0
     if args.action == "verify":
-        rec = lb.verify(Path(args.files[0]), args.seed, args.root, args.tolerance, args.write, args.manifest_dir)
+        rec = lb.verify(Path(args.files[0]), args.seed, args.root, args.tolerance, args.write, args.manifest_dir, args.keep)
         print(
             f"{args.files[0]}: seed {rec['seed']} rerun, max |Δ success| = {rec['max_abs_diff']} (tolerance {rec['tolerance']}): {'PASSED' if rec['passed'] else 'FAILED'}"
         )
+        if (first := rec["first_difference"]) is not None:
+            print(
+                f"{rec['entries_differing']} entries differ; the first at step {first['step']}, {first['task']}: "
+                f"{first['recorded']} recorded, {first['rerun']} rerun"
+            )
+        if "rerun" in rec:
+            print(f"the rerun's result: {rec['rerun']}")
         return 0 if rec["passed"] else 1
     if args.action == "compare":
         if len(args.files) != 2:
@@ -386,6 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", help="verify: Minari datasets root for the rerun")
     p.add_argument("--tolerance", type=float, default=0.2, help="verify: largest allowed |Δ| of one success-matrix entry")
     p.add_argument("--write", action="store_true", help="verify: record a passed verification in the submission")
+    p.add_argument("--keep", help="verify: run the rerun in this folder and keep it (resumable; default a temporary folder)")
     p.set_defaults(func=_cmd_leaderboard)
 
     p = sub.add_parser("methods", help="list methods")

@@ -3,6 +3,7 @@
 import copy
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,8 +134,21 @@ def test_verify_passes_and_a_tampered_matrix_fails(submission, tmp_path):
     r["success_matrix"]["success"][-1] = [1.0 - x for x in r["success_matrix"]["success"][-1]]
     r["metrics"] = compute_metrics(r["success_matrix"]["success"], r["success_matrix"]["steps"], r["protocol"]["spec"]["steps_per_task"])
     assert submission_problems(bad, manifests) == []  # consistent numbers: only a rerun can tell
-    rec = verify(_write(tmp_path, bad, "bad.json"), seed=0, root=str(root), tolerance=0.2, manifest_dir=str(manifests))
+    assert rec["entries_differing"] == 0 and rec["first_difference"] is None
+    keep = tmp_path / "rerun"
+    rec = verify(_write(tmp_path, bad, "bad.json"), seed=0, root=str(root), tolerance=0.2, manifest_dir=str(manifests), keep=str(keep))
     assert not rec["passed"] and rec["max_abs_diff"] == 1.0
+    # the report says where the rerun first differs, and the kept rerun holds the untampered matrix
+    good_last, tasks = sub["runs"][0]["success_matrix"]["success"][-1], r["success_matrix"]["tasks"]
+    first = next(j for j, x in enumerate(good_last) if abs((1.0 - x) - x) > 1e-9)
+    assert rec["first_difference"] == {
+        "step": r["success_matrix"]["steps"][-1],
+        "task": tasks[first],
+        "recorded": 1.0 - good_last[first],
+        "rerun": good_last[first],
+    }
+    assert rec["entries_differing"] == sum(abs(1.0 - 2 * x) > 1e-9 for x in good_last)
+    assert json.loads(Path(rec["rerun"]).read_text())["success_matrix"]["success"][-1] == good_last
 
 
 def test_committed_boards_rebuild_byte_for_byte(tmp_path):

@@ -8,6 +8,7 @@ tolerance, 0.2, allows one episode of five to flip in an entry of a `lite` run.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import tempfile
 from datetime import datetime, timezone
@@ -45,8 +46,13 @@ def verify(
     tolerance: float = DEFAULT_TOLERANCE,
     write: bool = False,
     manifest_dir: str = "datasets",
+    keep: str | None = None,
 ) -> dict:
-    """Re-run one seed from its recorded config; returns the verification record."""
+    """Re-run one seed from its recorded config; returns the verification record.
+
+    With `keep`, the rerun's run folder goes there and stays (its result.json, for a look at a failed
+    verification), and an interrupted verification resumes from its checkpoint; without it, the
+    rerun runs in a temporary folder that is removed."""
     from ..protocol import RunConfig, run
 
     git_revision()  # read now: the rerun takes as long as the run, and the checkout may move on
@@ -65,7 +71,8 @@ def verify(
         import torch
 
         torch.set_num_threads(int(threads))
-    with tempfile.TemporaryDirectory() as tmp:
+    folder = contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory()
+    with folder as tmp:
         cfg = RunConfig(
             method=rc["method"],
             sequence=rc["sequence"],
@@ -75,7 +82,7 @@ def verify(
             root=root if root is not None else rc.get("root"),
             manifest_dir=manifest_dir,
             eval_workers=rc.get("eval_workers", 2),
-            resume=False,
+            resume=bool(keep),
             progress=False,
             extra=rc.get("extra", {}),
         )
@@ -84,18 +91,31 @@ def verify(
     if a.shape != b.shape:
         raise LlitError(f"verify: the rerun's success matrix has shape {b.shape}, the submission's {a.shape}")
     diff = float(np.abs(a - b).max())
+    differ = np.argwhere(np.abs(a - b) > 1e-9)  # (evaluation, task) of every entry that changed
     record = {
         "seed": seed,
         "max_abs_diff": round(diff, 6),
         "tolerance": tolerance,
         "passed": diff <= tolerance,
+        "entries_differing": int(len(differ)),
+        "first_difference": _first_difference(recorded["success_matrix"], a, b, differ),
         "hardware": hardware().get("cpu"),
         # a rerun on other code can pass only by tolerance: say which code ran, next to the run's
         "git_revision": git_revision(),
         "run_git_revision": recorded.get("git_revision"),
         "date": datetime.now(timezone.utc).date().isoformat(),
     }
+    if keep:
+        record["rerun"] = str(cfg.run_dir() / "result.json")
     if write and record["passed"]:
         sub["verified"] = record
         atomic_write_text(Path(path), json.dumps(sub, indent=1) + "\n")
     return record
+
+
+def _first_difference(matrix: dict, a: np.ndarray, b: np.ndarray, differ: np.ndarray) -> dict | None:
+    """The earliest evaluation at which the rerun differs: where to start looking."""
+    if not len(differ):
+        return None
+    i, j = (int(x) for x in differ[0])  # argwhere is in row-major order: earliest evaluation first
+    return {"step": matrix["steps"][i], "task": matrix["tasks"][j], "recorded": float(a[i, j]), "rerun": float(b[i, j])}
