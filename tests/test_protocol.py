@@ -8,6 +8,7 @@ import pytest
 from llit_bench.errors import LlitError
 from llit_bench.methods import METHODS
 from llit_bench.protocol import RunConfig, compute_metrics, run
+from llit_bench.provenance import NUMERIC_CPU_FLAGS
 
 from .conftest import run_cli
 
@@ -38,6 +39,11 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     assert all(d["in_manifest"] for d in result["datasets"]) and len(result["datasets"][0]["sha256"]) == 64
     assert result["method"]["task_aware"] == (method in ("packnet", "multitask")) and result["method"]["joint"] == (method == "multitask")
     assert result["timing"]["train_steps_per_s"] and result["package_versions"]["torch"].startswith("2.13")
+    # the language stack's versions and the CPU's identity: what a rerun elsewhere needs to compare
+    assert result["package_versions"]["sentence-transformers"] != "absent" and "transformers" in result["package_versions"]
+    hw = result["hardware"]
+    assert hw["torch_cpu_capability"] in ("DEFAULT", "AVX2", "AVX512", "ZVECTOR", "NO AVX")
+    assert hw["cpu_id"].count("/") == 2 and set(hw["cpu_flags"]) <= set(NUMERIC_CPU_FLAGS)
     run_dir = tmp_path / "runs" / "smoke" / "smoke" / method / "seed0"
     assert json.loads((run_dir / "result.json").read_text())["metrics"] == result["metrics"]
     assert (run_dir / "success.png").stat().st_size > 1000 and (run_dir / "checkpoint.pt").exists()

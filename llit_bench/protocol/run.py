@@ -22,7 +22,15 @@ from ..eval import EnvPool, evaluate, evaluation_episodes
 from ..manifest import manifest_hashes
 from ..methods import TrainConfig, method_class
 from ..models.dt import DTConfig
-from ..provenance import atomic_torch_save, atomic_write_text, command_line, git_revision, hardware, package_versions
+from ..provenance import (
+    RUN_PACKAGES,
+    atomic_torch_save,
+    atomic_write_text,
+    command_line,
+    git_revision,
+    hardware,
+    package_versions,
+)
 from ..tasks import TaskCard, get_sequence, get_task
 from .metrics import compute_metrics
 from .spec import load_protocol
@@ -211,7 +219,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
             "wall_seconds_this_process": round(time.perf_counter() - t_start, 2),
             "train_steps_per_s": state["sps"],
         },
-        "package_versions": package_versions(),
+        "package_versions": package_versions(RUN_PACKAGES),
         "llit_bench_version": __version__,
         "git_revision": git_revision(),
         "hardware": hardware(),
