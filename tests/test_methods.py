@@ -10,6 +10,7 @@ from llit_bench.manifest import manifest_hashes
 from llit_bench.methods import TrainConfig, method_class
 from llit_bench.models import DTConfig
 from llit_bench.protocol.run import RunConfig, dataset_loader
+from llit_bench.provenance import state_sha256
 from llit_bench.tasks import get_task
 
 
@@ -175,6 +176,7 @@ def test_pretrained_backbone_depends_only_on_seed_and_data_and_is_cached(setup, 
         m.begin_sequence(datas)
         assert m.rng.bit_generator.state == rng_before and torch.equal(torch.get_rng_state(), torch_before)
         states.append((m.model.state_dict(), m.diagnostics().get("backbone_cache"), m.pretrained_on["key"]))
+        assert m.pretrained_on["weights_sha256"] == state_sha256(m.model.state_dict())
     for sd, _, key in states[1:]:
         assert key == states[0][2]
         assert all(torch.equal(sd[k], v) for k, v in states[0][0].items())
@@ -184,6 +186,7 @@ def test_pretrained_backbone_depends_only_on_seed_and_data_and_is_cached(setup, 
     m.load_dataset, m.cache_dir = loader, str(tmp_path)
     m.begin_sequence(datas)
     assert m.diagnostics()["backbone_cache"] == "miss" and m.pretrained_on["key"] != states[0][2]
+    assert m.pretrained_on["weights_sha256"] != state_sha256(states[0][0])  # 4 steps, not 3: other weights
 
 
 def test_l2m_trains_the_pool_at_its_own_learning_rate_under_warm_up(setup):

@@ -118,10 +118,11 @@ def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_se
 
 def _configuration(run: dict) -> dict:
     """What must be the same in every run of a submission: the method's settings and overrides, not
-    what depends on the seed (the pre-trained backbone's cache key has the seed in it)."""
+    what depends on the seed (the pre-trained backbone's cache key and weights depend on it)."""
     config = copy.deepcopy(run["method"].get("config", {}))
     if isinstance(config.get("pretrained_on"), dict):
         config["pretrained_on"].pop("key", None)
+        config["pretrained_on"].pop("weights_sha256", None)
     return {
         **{f"method.config.{k}": v for k, v in config.items()},
         "run_config.extra": run.get("run_config", {}).get("extra", {}),

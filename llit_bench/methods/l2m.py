@@ -37,7 +37,7 @@ from ..data.windows import concat_batches, sample_windows
 from ..errors import LlitError
 from ..models.dt import DecisionTransformer, configure_optimizer, dt_loss
 from ..models.pool import ModulationPool, state_query
-from ..provenance import atomic_torch_save, stable_hash
+from ..provenance import atomic_torch_save, stable_hash, state_sha256
 from .base import Method
 
 
@@ -212,6 +212,8 @@ class L2M(Method):
                 atomic_torch_save(path, self.model.state_dict())  # two runs writing one key write the same bytes
             self.backbone_cache = "miss"
         self.pretrained_on["key"] = key
+        # the weights themselves: equal keys on two machines say the inputs matched; this says the result did
+        self.pretrained_on["weights_sha256"] = state_sha256(self.model.state_dict())
         self._set_frozen(True)
 
     def _backbone_key(self) -> str:
