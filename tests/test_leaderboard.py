@@ -140,14 +140,15 @@ def test_verify_passes_and_a_tampered_matrix_fails(submission, tmp_path):
     assert not rec["passed"] and rec["max_abs_diff"] == 1.0
     # the report says where the rerun first differs, and the kept rerun holds the untampered matrix
     good_last, tasks = sub["runs"][0]["success_matrix"]["success"][-1], r["success_matrix"]["tasks"]
-    first = next(j for j, x in enumerate(good_last) if abs((1.0 - x) - x) > 1e-9)
+    flipped = [j for j, x in enumerate(good_last) if abs(1.0 - 2 * x) > 1e-9]  # 1 − x ≠ x
+    first = flipped[0]
     assert rec["first_difference"] == {
         "step": r["success_matrix"]["steps"][-1],
         "task": tasks[first],
         "recorded": 1.0 - good_last[first],
         "rerun": good_last[first],
     }
-    assert rec["entries_differing"] == sum(abs(1.0 - 2 * x) > 1e-9 for x in good_last)
+    assert rec["entries_differing"] == len(flipped)
     assert json.loads(Path(rec["rerun"]).read_text())["success_matrix"]["success"][-1] == good_last
 
 
@@ -252,9 +253,11 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
     noisy = copy.deepcopy(a)
     for ra, rb in zip(sorted(noisy, key=lambda r: r["seed"]), sorted(b, key=lambda r: r["seed"])):
         ra["metrics"]["P"] = rb["metrics"]["P"] + (1e-16 if ra["seed"] != 2 else 0.1)
-    t = compare(noisy, b)["metrics"]["P"]
+    tied = compare(noisy, b)
+    t = tied["metrics"]["P"]
     assert (t["A_better"], t["tied"]) == (1, 2) and t["diff"][:2] == [0.0, 0.0] and t["p"] == 1.0
-    assert "P " in format_comparison(compare(noisy, b)) and "(2 tied)" in format_comparison(compare(noisy, b))
+    text = format_comparison(tied)
+    assert "P " in text and "(2 tied)" in text
     # a quoted glob of result files is the same side as the submission that holds them
     for r in a:
         (tmp_path / f"agem-seed{r['seed']}.json").write_text(json.dumps(r))

@@ -90,8 +90,9 @@ def verify(
     a, b = np.asarray(recorded["success_matrix"]["success"]), np.asarray(fresh["success_matrix"]["success"])
     if a.shape != b.shape:
         raise LlitError(f"verify: the rerun's success matrix has shape {b.shape}, the submission's {a.shape}")
-    diff = float(np.abs(a - b).max())
-    differ = np.argwhere(np.abs(a - b) > 1e-9)  # (evaluation, task) of every entry that changed
+    gap = np.abs(a - b)
+    diff = float(gap.max())
+    differ = np.argwhere(gap > 1e-9)  # (evaluation, task) of every entry that changed
     record = {
         "seed": seed,
         "max_abs_diff": round(diff, 6),
