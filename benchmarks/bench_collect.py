@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 from llit_bench.collect import CollectConfig, collect, rollout
-from llit_bench.collect.rollout import make_env, plan_episodes
+from llit_bench.collect.rollout import plan_episodes
+from llit_bench.envs import make_env
 from llit_bench.envs.metaworld_env import goal_tasks
 from llit_bench.experts import make_expert
 from llit_bench.provenance import hardware, package_versions

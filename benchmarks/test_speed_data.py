@@ -15,10 +15,10 @@ import pytest
 
 from benchmarks.bench_collect import bare_loop, collect_run
 from llit_bench.collect import rollout
-from llit_bench.collect.writer import dataset_path
-from llit_bench.data.loading import load_task_data, locate_dataset
+from llit_bench.data.loading import load_task_data
 from llit_bench.envs.metaworld_env import goal_tasks
 from llit_bench.errors import LlitError
+from llit_bench.store import dataset_path, locate_dataset
 from llit_bench.tasks import get_sequence, get_task
 
 COLLECT_TASKS = ["metaworld/hammer-v3", "metaworld/push-v3"]

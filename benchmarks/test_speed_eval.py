@@ -14,11 +14,11 @@ import time
 import numpy as np
 import torch
 
-from llit_bench.collect.rollout import make_env
 from llit_bench.data.windows import SequenceDims, StateNormalizer
+from llit_bench.envs import make_env
 from llit_bench.eval import EnvPool, evaluate, evaluation_episodes
 from llit_bench.experts import make_expert
-from llit_bench.methods import TrainConfig, method_class
+from llit_bench.methods import RunContext, TrainConfig, build_method
 from llit_bench.models.dt import DTConfig
 from llit_bench.tasks import get_sequence, get_task
 
@@ -54,9 +54,8 @@ def test_eval_steps_per_second(benchmark, record):
     cards = [get_task(t) for t in TASKS]
     dims = SequenceDims.of(cards)
     norm = StateNormalizer(np.zeros(dims.obs_dim), np.ones(dims.obs_dim))
-    method = method_class("finetune")(
-        TrainConfig(), DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, max_timestep=dims.max_timestep), dims, norm, 0
-    )
+    model = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, max_timestep=dims.max_timestep)
+    method = build_method("finetune", {}, RunContext(TrainConfig(), model, dims, norm, seed=0, sequence="cw10", n_tasks=len(TASKS)))
     pool = EnvPool(episodes, workers=2)
     ref: list[tuple[int, float]] = []
     ours: list[int] = []

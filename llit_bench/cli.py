@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import LlitError
+from .errors import Interrupted, LlitError
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -62,7 +62,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 
 def _cmd_datasets(args: argparse.Namespace) -> int:
-    from .manifest import read_manifest, verify_dataset
+    from .store import read_manifest, verify_dataset
 
     paths = [Path(p) for p in args.manifests] or sorted(Path(args.manifest_dir).glob("*.json"))
     paths = [p for p in paths if p.name != "expert_success.json"]
@@ -113,7 +113,7 @@ def _coefficients(pairs: list[str] | None) -> dict:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .protocol import RunConfig, run, summary_table
+    from .protocol import RunConfig, Stopped, check_config, run, summary_table
 
     extra = _coefficients(args.set)
     cfg = RunConfig(
@@ -131,9 +131,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         extra=extra,
         max_steps=args.max_steps,
     )
+    check_config(cfg)  # a typo in --set fails now, before any data is read
     result = run(cfg)
-    if "metrics" not in result:
-        print(f"stopped at step {result['stopped_at']}; resume with the same command (checkpoint {result['checkpoint']})")
+    if isinstance(result, Stopped):
+        print(f"stopped at step {result.stopped_at}; resume with the same command (checkpoint {result.checkpoint})")
         return 0
     print(summary_table(result))
     print(f"result: {cfg.run_dir() / 'result.json'}")
@@ -141,8 +142,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_grid(args: argparse.Namespace) -> int:
-    from .protocol import RunConfig
-    from .protocol.grid import GridConfig, grid_table, run_grid
+    from .grid import GridConfig, grid_table, run_grid
+    from .protocol import RunConfig, check_config
 
     def ints(text: str) -> list[int]:
         try:
@@ -151,10 +152,6 @@ def _cmd_grid(args: argparse.Namespace) -> int:
             raise LlitError(f"--seeds {text!r}: expected comma-separated integers, e.g. --seeds 0,1,2") from None
 
     methods = [m for m in args.methods.split(",") if m]
-    from .methods import method_class
-
-    for m in methods:  # fail before the first run, not after an hour
-        method_class(m)
     base = RunConfig(
         method=methods[0] if methods else "",
         sequence=args.sequence,
@@ -166,6 +163,8 @@ def _cmd_grid(args: argparse.Namespace) -> int:
         extra=_coefficients(args.set),
     )
     cfg = GridConfig(methods, ints(args.seeds), args.sequence, args.protocol, base, args.pack, args.submitter, args.code)
+    for m in methods:  # every cell's method and --set checked before the first run, not after an hour
+        check_config(RunConfig(**{**vars(base), "method": m, "protocol": args.protocol}))
     rows = run_grid(cfg)
     print(grid_table(rows))
     failed = [r for r in rows if r["status"] == "failed"]
@@ -173,8 +172,18 @@ def _cmd_grid(args: argparse.Namespace) -> int:
 
 
 def _cmd_methods(args: argparse.Namespace) -> int:
-    from .methods import METHODS, method_class
+    from .methods import METHODS, field_docs, method_class
+    from .methods.config import type_name
 
+    if args.show:
+        cls = method_class(args.show)
+        print(f"{args.show}: {(cls.__doc__ or sys.modules[cls.__module__].__doc__ or '').strip().splitlines()[0]}")
+        docs, defaults = field_docs(cls.Config), cls.Config().to_dict()
+        for key, tp in cls.Config.field_types().items():
+            print(f"  {key} ({type_name(tp)}) = {defaults[key]!r}\n      {docs.get(key, '')}")
+        if not defaults:
+            print("  no coefficients")
+        return 0
     for name in METHODS:
         cls = method_class(name)
         flags = ", ".join(f for f, on in (("task-aware", cls.task_aware), ("joint", cls.joint)) if on)
@@ -278,10 +287,8 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     if args.action == "compare":
         if len(args.files) != 2:
             raise LlitError("leaderboard compare: give two sides, each a submission, a result file or a quoted glob of result files")
-        from .protocol.transfer import load_references
-
         a, b = (lb.runs_of(f, args.manifest_dir) for f in args.files)
-        print(lb.format_comparison(lb.compare(a, b, load_references(args.references, args.manifest_dir))))
+        print(lb.format_comparison(lb.compare(a, b, lb.load_references(args.references, args.manifest_dir))))
         return 0
     raise LlitError(f"unknown leaderboard action {args.action!r}")
 
@@ -396,7 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep", help="verify: run the rerun in this folder and keep it (resumable; default a temporary folder)")
     p.set_defaults(func=_cmd_leaderboard)
 
-    p = sub.add_parser("methods", help="list methods")
+    p = sub.add_parser("methods", help="list methods, or one method's coefficients with their types, defaults and sources")
+    p.add_argument("--show", metavar="NAME", help="one method's coefficients (what --set accepts)")
     p.set_defaults(func=_cmd_methods)
 
     p = sub.add_parser("experts", help="measure expert success at several horizons")
@@ -419,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except LlitError as e:
         print(f"llit-bench: error: {e}", file=sys.stderr)
-        return 130 if str(e).startswith("interrupted") else 2
+        return 130 if isinstance(e, Interrupted) else 2
     except KeyboardInterrupt:
         print("llit-bench: interrupted", file=sys.stderr)
         return 130

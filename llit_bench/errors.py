@@ -3,3 +3,7 @@
 
 class LlitError(Exception):
     """An error caused by the user's input or environment, not by a bug in llit-bench."""
+
+
+class Interrupted(LlitError):
+    """The user stopped a long job (Ctrl-C); what it finished is kept and a rerun resumes. Exit code 130."""

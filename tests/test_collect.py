@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from llit_bench.collect import CollectConfig, collect, dataset_id
-from llit_bench.manifest import read_manifest, verify_manifest
 from llit_bench.provenance import sha256_file
+from llit_bench.store import read_manifest, verify_manifest
 from llit_bench.tasks import get_task
 
 from .conftest import REPO, run_cli

@@ -1,8 +1,8 @@
 import gymnasium as gym
 import numpy as np
 
-from llit_bench.collect.rollout import EVAL_SEED_BASE, plan_episodes
-from llit_bench.envs.metaworld_env import COLLECTION_GOALS, EVALUATION_GOALS
+from llit_bench.collect.rollout import plan_episodes
+from llit_bench.envs import COLLECTION_GOALS, EVAL_SEED_BASE, EVALUATION_GOALS
 from llit_bench.tasks import get_task
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from llit_bench.errors import LlitError
+from llit_bench.grid import GridConfig, grid_table, run_grid
 from llit_bench.leaderboard import build, submission_problems, validate_file, verify
 from llit_bench.protocol import RunConfig, compute_metrics
-from llit_bench.protocol.grid import GridConfig, grid_table, run_grid
 
 from .conftest import run_cli
 
@@ -52,7 +52,7 @@ def test_grid_skips_finished_runs_and_goes_on_after_a_failure(grid):
     bad = GridConfig(["l2m", "finetune"], [0], "smoke", "smoke", replace(cfg.base, extra={"backbone": "bogus"}))
     log = []
     rows = run_grid(bad, log=log.append)
-    assert rows[0]["status"] == "failed" and "backbone must be auto, first-task or pretrain" in rows[0]["error"]
+    assert rows[0]["status"] == "failed" and "l2m: backbone='bogus': expected 'auto' | 'first-task' | 'pretrain'" in rows[0]["error"]
     assert rows[1]["status"] == "skipped (finished)"  # the grid went on
     assert any("l2m seed 0: failed" in line for line in log)
 
@@ -187,7 +187,9 @@ def _single_task_reference(run: dict, column: int, success: list[float]) -> dict
 
 
 def test_forward_transfer_against_single_task_references(submission, tmp_path):
-    from llit_bench.protocol.transfer import forward_transfer_of, load_references
+    from llit_bench.leaderboard import load_references
+    from llit_bench.protocol import Result
+    from llit_bench.protocol.transfer import forward_transfer_of
 
     sub, manifests, _ = submission
     run = copy.deepcopy(sub["runs"][0])
@@ -200,11 +202,13 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
     table = load_references(refs, manifests)
     assert table == {("smoke", 1, "metaworld/faucet-close-v3"): 0.25, ("smoke", 1, "metaworld/window-close-v3"): 0.75}
     # task 0: AUC 0.75 → (0.75 − 0.25) / 0.75 = 2/3; task 1: AUC 0.75 → (0.75 − 0.75) / 0.25 = 0
-    assert forward_transfer_of(run, table) == pytest.approx((2 / 3 + 0.0) / 2)
+    assert forward_transfer_of(Result.from_dict(run), table) == pytest.approx((2 / 3 + 0.0) / 2)
     joint = copy.deepcopy(run)
     joint["method"]["joint"] = True
-    assert forward_transfer_of(joint, table) is None
-    assert forward_transfer_of(run, {k: v for k, v in table.items() if "window" not in k[2]}) is None  # a task without a reference
+    assert forward_transfer_of(Result.from_dict(joint), table) is None
+    assert (
+        forward_transfer_of(Result.from_dict(run), {k: v for k, v in table.items() if "window" not in k[2]}) is None
+    )  # a task without a reference
     # the board shows FT with references and "–" without
     subs = tmp_path / "subs"
     subs.mkdir()
@@ -212,7 +216,7 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
     with_refs = build(subs, tmp_path / "with", manifests, references=refs)[0].read_text()
     without = build(subs, tmp_path / "without", manifests)[0].read_text()
     row = lambda md: next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")  # noqa: E731
-    expected = np.mean([forward_transfer_of(r, table) for r in sub["runs"]])
+    expected = np.mean([forward_transfer_of(Result.from_dict(r), table) for r in sub["runs"]])
     assert row(with_refs)[4].startswith(f"{expected:.3f} ± ") and row(without)[4] == "–"
     # a reference that is not a single-task run is refused by path
     _write(refs, run, "c.json")
@@ -239,9 +243,9 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
     subs = REPO / "leaderboards" / "submissions"
     a, b = runs_of(str(subs / "agem-smoke-smoke.json")), runs_of(str(subs / "finetune-smoke-smoke.json"))
     c = compare(a, b)
-    assert (c["A"], c["B"], c["seeds"], c["protocol"]) == ("agem", "finetune", [0, 1, 2], f"smoke v{a[0]['protocol']['version']}")
+    assert (c["A"], c["B"], c["seeds"], c["protocol"]) == ("agem", "finetune", [0, 1, 2], f"smoke v{a[0].protocol.version}")
     for m in ("P", "F", "G"):
-        by_a, by_b = ({r["seed"]: r["metrics"][m] for r in runs} for runs in (a, b))
+        by_a, by_b = ({r.seed: r.metrics[m] for r in runs} for runs in (a, b))
         d = np.array([by_a[s] - by_b[s] for s in (0, 1, 2)])
         r = c["metrics"][m]
         assert np.allclose(r["diff"], d) and np.isclose(r["mean"], d.mean()) and np.isclose(r["std"], d.std(ddof=1))
@@ -251,8 +255,8 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
     assert "smallest possible p is 0.25" in format_comparison(c) and "too narrow to trust" in format_comparison(c)
     # a difference of float noise (0.56 against 0.5599999999999999, as stored results hold) is a tie, not a win
     noisy = copy.deepcopy(a)
-    for ra, rb in zip(sorted(noisy, key=lambda r: r["seed"]), sorted(b, key=lambda r: r["seed"])):
-        ra["metrics"]["P"] = rb["metrics"]["P"] + (1e-16 if ra["seed"] != 2 else 0.1)
+    for ra, rb in zip(sorted(noisy, key=lambda r: r.seed), sorted(b, key=lambda r: r.seed)):
+        ra.metrics["P"] = rb.metrics["P"] + (1e-16 if ra.seed != 2 else 0.1)
     tied = compare(noisy, b)
     t = tied["metrics"]["P"]
     assert (t["A_better"], t["tied"]) == (1, 2) and t["diff"][:2] == [0.0, 0.0] and t["p"] == 1.0
@@ -260,16 +264,16 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
     assert "P " in text and "(2 tied)" in text
     # a quoted glob of result files is the same side as the submission that holds them
     for r in a:
-        (tmp_path / f"agem-seed{r['seed']}.json").write_text(json.dumps(r))
+        (tmp_path / f"agem-seed{r.seed}.json").write_text(r.to_json())
     assert compare(runs_of(str(tmp_path / "agem-seed*.json")), b)["metrics"] == c["metrics"]
     # like with like only; seeds in common; one run per seed
     other = copy.deepcopy(b)
     for r in other:
-        r["protocol"]["version"] += 1
+        r.protocol.version += 1
     with pytest.raises(LlitError, match="different sequences or protocol versions"):
         compare(a, other)
     with pytest.raises(LlitError, match="no seed in common"):
-        compare(a[:1], [r for r in b if r["seed"] != a[0]["seed"]])
+        compare(a[:1], [r for r in b if r.seed != a[0].seed])
     with pytest.raises(LlitError, match="two runs of one seed"):
         compare(a + a[:1], b)
     with pytest.raises(LlitError, match="names no file"):

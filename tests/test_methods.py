@@ -4,12 +4,10 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from llit_bench.data import SequenceDims, StateNormalizer, load_task_data
+from llit_bench.data import DatasetLoader, SequenceDims, StateNormalizer, load_task_data
 from llit_bench.errors import LlitError
-from llit_bench.manifest import manifest_hashes
-from llit_bench.methods import TrainConfig, method_class
+from llit_bench.methods import RunContext, TrainConfig, build_method
 from llit_bench.models import DTConfig
-from llit_bench.protocol.run import RunConfig, dataset_loader
 from llit_bench.provenance import state_sha256
 from llit_bench.tasks import get_task
 
@@ -25,9 +23,12 @@ def setup(smoke_datasets, monkeypatch):
     dims = SequenceDims(obs_dim=39, act_dim=4, max_timestep=200)
     norm = StateNormalizer.fit(datas[0].observations, 39)
 
-    def make(name, dropout=0.1, **extra):
+    def make(name, dropout=0.1, sequence="smoke", loader=None, cache=None, **extra):
         model = DTConfig(39, 4, n_layer=1, max_timestep=200, dropout=dropout)
-        return method_class(name)(TrainConfig(batch_size=8, amp="off", extra=extra), model, dims, norm, seed=0, n_tasks=2)
+        ctx = RunContext(TrainConfig(batch_size=8, amp="off"), model, dims, norm, seed=0, sequence=sequence, n_tasks=2, cache_dir=cache)
+        if loader is not None:
+            ctx.datasets = loader
+        return build_method(name, extra, ctx)
 
     return datas, make
 
@@ -132,8 +133,14 @@ def test_l2m_pretrains_from_the_runs_dataset_root(setup, smoke_datasets, tmp_pat
     m = make("l2m", pool_size=5, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=2)
     with pytest.raises(LlitError, match="llit-bench collect --task metaworld/faucet-close-v3"):
         m.begin_sequence(datas)
-    m = make("l2m", pool_size=5, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=2)
-    m.load_dataset = dataset_loader(RunConfig("l2m", "smoke", root=str(root)), manifest_hashes(manifest.parent))
+    m = make(
+        "l2m",
+        pool_size=5,
+        backbone="pretrain",
+        pretrain_sequence="smoke",
+        pretrain_steps=2,
+        loader=DatasetLoader(str(root), manifest.parent),
+    )
     before = [p.detach().clone() for p in m.model.parameters()]
     m.begin_sequence(datas)
     assert any(not torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # pre-training moved it
@@ -146,19 +153,15 @@ def test_l2m_backbone_auto_pretrains_only_where_the_sequence_declares_a_set(setu
     datas, make = setup
     root, manifest = smoke_datasets
     m = make("l2m", pool_size=5)
-    m.sequence_name = "smoke"
     m.begin_sequence(datas)
     assert m.config()["backbone"] == "first-task" and not m.backbone_frozen and m.config()["pretrained_on"] is None
-    m = make("l2m", pool_size=5, pretrain_steps=1)
-    m.sequence_name = "cw10"
-    m.load_dataset = dataset_loader(RunConfig("l2m", "cw10", root=str(root)), manifest_hashes(manifest.parent))
+    m = make("l2m", pool_size=5, pretrain_steps=1, sequence="cw10", loader=DatasetLoader(str(root), manifest.parent))
+    assert m.cfg.backbone == "pretrain" and m.cfg.pretrain_sequence == "mt40"  # resolved when built, before any data
+    assert m.config()["train"]["extra"]["backbone"] == "pretrain"  # and recorded resolved
     with pytest.raises(LlitError, match=r"pre-trains its backbone on mt40: .*llit-bench collect --sequence mt40"):
         m.begin_sequence(datas)  # the smoke root has no mt40
-    assert m.extra["backbone"] == "pretrain" and m.extra["pretrain_sequence"] == "mt40"
-    m = make("l2m", pool_size=5, backbone="pretrain")
-    m.sequence_name = "smoke"
     with pytest.raises(LlitError, match="declares no pre-training set; pass --set pretrain_sequence"):
-        m.begin_sequence(datas)
+        make("l2m", pool_size=5, backbone="pretrain")
 
 
 def test_pretrained_backbone_depends_only_on_seed_and_data_and_is_cached(setup, smoke_datasets, tmp_path):
@@ -166,11 +169,10 @@ def test_pretrained_backbone_depends_only_on_seed_and_data_and_is_cached(setup, 
     the cached copy equals a fresh one; the method's own random streams are left as they were."""
     datas, make = setup
     root, manifest = smoke_datasets
-    loader = dataset_loader(RunConfig("l2m", "smoke", root=str(root)), manifest_hashes(manifest.parent))
+    loader = DatasetLoader(str(root), manifest.parent)
     states = []
     for name, pool, cache in [("l2m", 5, None), ("llit", 7, None), ("l2m", 5, tmp_path), ("l2m", 9, tmp_path)]:
-        m = make(name, pool_size=pool, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=3)
-        m.load_dataset, m.cache_dir = loader, cache and str(tmp_path)
+        m = make(name, pool_size=pool, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=3, loader=loader, cache=cache)
         torch.rand(pool)  # the global stream differs between methods when they pre-train
         rng_before, torch_before = m.rng.bit_generator.state, torch.get_rng_state()
         m.begin_sequence(datas)
@@ -180,11 +182,10 @@ def test_pretrained_backbone_depends_only_on_seed_and_data_and_is_cached(setup, 
     for sd, _, key in states[1:]:
         assert key == states[0][2]
         assert all(torch.equal(sd[k], v) for k, v in states[0][0].items())
-    assert [c for _, c, _ in states] == ["miss", "miss", "miss", "hit"]
+    assert [c for _, c, _ in states] == ["off", "off", "miss", "hit"]
     assert len(list((tmp_path / "backbones").glob("*.pt"))) == 1
-    m = make("l2m", pool_size=5, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=4)  # another budget, another key
-    m.load_dataset, m.cache_dir = loader, str(tmp_path)
-    m.begin_sequence(datas)
+    m = make("l2m", pool_size=5, backbone="pretrain", pretrain_sequence="smoke", pretrain_steps=4, loader=loader, cache=tmp_path)
+    m.begin_sequence(datas)  # another budget, another key
     assert m.diagnostics()["backbone_cache"] == "miss" and m.pretrained_on["key"] != states[0][2]
     assert m.pretrained_on["weights_sha256"] != state_sha256(states[0][0])  # 4 steps, not 3: other weights
 

@@ -7,7 +7,7 @@ import pytest
 
 from llit_bench.errors import LlitError
 from llit_bench.methods import METHODS
-from llit_bench.protocol import RunConfig, compute_metrics, run
+from llit_bench.protocol import Result, RunConfig, Stopped, compute_metrics, run
 from llit_bench.provenance import NUMERIC_CPU_FLAGS
 
 from .conftest import run_cli
@@ -33,33 +33,34 @@ FAST = {"arm_steps": 20}  # LLIT's ARM: a few steps are enough to exercise it
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets, tmp_path):
     result = run(_cfg(smoke_datasets, tmp_path, method, extra=FAST if method.startswith("llit") else {}))
-    sm = result["success_matrix"]
-    assert sm["steps"] == [20, 40, 60, 80] and np.asarray(sm["success"]).shape == (4, 2)
-    assert result["metrics"] == compute_metrics(sm["success"], sm["steps"], 40)  # numbers follow from the matrix
-    assert all(d["in_manifest"] for d in result["datasets"]) and len(result["datasets"][0]["sha256"]) == 64
-    assert result["method"]["task_aware"] == (method in ("packnet", "multitask")) and result["method"]["joint"] == (method == "multitask")
-    assert result["timing"]["train_steps_per_s"] and result["package_versions"]["torch"].startswith("2.13")
+    assert isinstance(result, Result)
+    sm = result.success_matrix
+    assert sm.steps == [20, 40, 60, 80] and np.asarray(sm.success).shape == (4, 2)
+    assert result.metrics == compute_metrics(sm.success, sm.steps, 40)  # numbers follow from the matrix
+    assert all(d["in_manifest"] for d in result.datasets) and len(result.datasets[0]["sha256"]) == 64
+    assert result.method.task_aware == (method in ("packnet", "multitask")) and result.method.joint == (method == "multitask")
+    assert result.timing["train_steps_per_s"] and result.package_versions["torch"].startswith("2.13")
     # the language stack's versions and the CPU's identity: what a rerun elsewhere needs to compare
-    assert result["package_versions"]["sentence-transformers"] != "absent" and "transformers" in result["package_versions"]
-    hw = result["hardware"]
+    assert result.package_versions["sentence-transformers"] != "absent" and "transformers" in result.package_versions
+    hw = result.hardware
     assert hw["torch_cpu_capability"] in ("DEFAULT", "AVX2", "AVX512", "ZVECTOR", "NO AVX")
     assert hw["cpu_id"].count("/") == 2 and set(hw["cpu_flags"]) <= set(NUMERIC_CPU_FLAGS)
     run_dir = tmp_path / "runs" / "smoke" / "smoke" / method / "seed0"
-    assert json.loads((run_dir / "result.json").read_text())["metrics"] == result["metrics"]
+    assert Result.from_json((run_dir / "result.json").read_text()) == result  # the file holds exactly the returned result
     assert (run_dir / "success.png").stat().st_size > 1000 and (run_dir / "checkpoint.pt").exists()
-    assert result["method"]["uses_language"] == method.startswith("llit")
+    assert result.method.uses_language == method.startswith("llit")
     if method == "l2m" or method.startswith("llit"):
-        pu = result["method"]["diagnostics"]["pool_usage"]
+        pu = result.method.diagnostics["pool_usage"]
         assert np.allclose(np.asarray(pu["selection"]).sum(1), 1.0, atol=2e-3) and (run_dir / "pool.png").stat().st_size > 1000
     if method.startswith("llit"):
-        lang = result["method"]["config"]["language"]
-        assert lang["level"] == "task" and set(lang["tasks"]) == set(result["sequence"]["tasks"])
+        lang = result.method.config["language"]
+        assert lang["level"] == "task" and set(lang["tasks"]) == set(result.sequence.tasks)
         prov = lang["tasks"]["metaworld/faucet-close-v3"]["provenance"]["tips"]
         if method == "llit-human":
             assert prov["backend"] == "human" and lang["tasks"]["metaworld/faucet-close-v3"]["content"].startswith("The robot pushes")
         else:
             assert prov["backend"] == "local" and len(prov["prompt_hash"]) == 16
-        arm = result["method"]["diagnostics"].get("arm_rank_correlation")
+        arm = result.method.diagnostics.get("arm_rank_correlation")
         assert (arm is None) == (method == "llit-no-arm")
         if arm:
             assert [r["after_task"] for r in arm] == [0, 1] and len(arm[1]["held_out_spearman"]) == 2
@@ -68,11 +69,11 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
 def test_same_seed_same_matrix_and_resume_matches_uninterrupted(smoke_datasets, tmp_path):
     a = run(_cfg(smoke_datasets, tmp_path / "a", "ewc"))
     b = run(_cfg(smoke_datasets, tmp_path / "b", "ewc"))
-    assert a["success_matrix"] == b["success_matrix"] and a["returns_matrix"] == b["returns_matrix"]
+    assert a.success_matrix == b.success_matrix and a.returns_matrix == b.returns_matrix
     stopped = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", max_steps=60))  # killed after task 0 and half of task 1
-    assert stopped["stopped_at"] == 60
+    assert isinstance(stopped, Stopped) and stopped.stopped_at == 60
     resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc"))
-    assert resumed["success_matrix"] == a["success_matrix"] and resumed["returns_matrix"] == a["returns_matrix"]
+    assert resumed.success_matrix == a.success_matrix and resumed.returns_matrix == a.returns_matrix
 
 
 def _run_args(out, manifest_dir, *extra: str) -> list[str]:
@@ -96,10 +97,10 @@ def test_llit_resume_matches_uninterrupted(smoke_datasets, tmp_path):
     """The ARM, the shaped returns and the pool's counts all come back from the checkpoint."""
     full = run(_cfg(smoke_datasets, tmp_path / "a", "llit", extra=FAST))
     cut = _cfg(smoke_datasets, tmp_path / "b", "llit", extra=FAST, max_steps=60)  # stops inside task 1
-    assert "stopped_at" in run(cut)
+    assert isinstance(run(cut), Stopped)
     resumed = run(_cfg(smoke_datasets, tmp_path / "b", "llit", extra=FAST))
-    assert resumed["success_matrix"] == full["success_matrix"] and resumed["returns_matrix"] == full["returns_matrix"]
-    assert resumed["method"]["diagnostics"]["arm_rank_correlation"] == full["method"]["diagnostics"]["arm_rank_correlation"]
+    assert resumed.success_matrix == full.success_matrix and resumed.returns_matrix == full.returns_matrix
+    assert resumed.method.diagnostics["arm_rank_correlation"] == full.method.diagnostics["arm_rank_correlation"]
 
 
 def test_bad_input(smoke_datasets, tmp_path):
@@ -110,11 +111,18 @@ def test_bad_input(smoke_datasets, tmp_path):
         (["--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'; valid: full, lite, smoke, standard"),
         (["--method", "finetune", "--sequence", "cw99"], "unknown sequence 'cw99'"),
         (["--method", "finetune", "--sequence", "mixed-3-s0"], "llit-bench collect --task"),
+        (["--method", "ewc", "--set", "lamda=0.5"], "ewc: unknown coefficient 'lamda'; valid keys: coef (float), importance_batches (int)"),
+        (["--method", "ewc", "--set", "nosuchkey=1"], "ewc: unknown coefficient 'nosuchkey'; valid keys:"),
+        (["--method", "llit", "--set", "lam=abc"], "llit: lam='abc': expected float; valid keys: pool_size (int),"),
+        (["--method", "l2m", "--set", "backbone=bogus"], "l2m: backbone='bogus': expected 'auto' | 'first-task' | 'pretrain'"),
+        (["--method", "finetune", "--set", "coef=1"], "finetune: unknown coefficient 'coef'; valid keys: none"),
+        (["--method", "finetune", "--seed", "-1"], "--seed must be 0 or more"),
     ]
     for extra, message in cases:
         res = run_cli(base + extra, root)
         lines = res.stderr.strip().splitlines()
         assert res.returncode == 2 and len(lines) == 1 and message in lines[0], res.stderr
+    assert not (tmp_path / "runs").exists()  # refused before any work: no run folder
 
 
 def test_dataset_hash_mismatch_is_refused_unless_allowed(smoke_datasets, tmp_path):
@@ -130,7 +138,7 @@ def test_dataset_hash_mismatch_is_refused_unless_allowed(smoke_datasets, tmp_pat
     ok = run_cli(args + ["--allow-dataset-mismatch"], root)
     assert ok.returncode == 0, ok.stderr
     result = json.loads(next((tmp_path / "runs").rglob("result.json")).read_text())
-    assert result["datasets"][0]["in_manifest"] is False
+    assert result.datasets[0]["in_manifest"] is False
 
 
 def test_corrupt_checkpoint_is_named(smoke_datasets, tmp_path):
@@ -145,11 +153,15 @@ def test_corrupt_checkpoint_is_named(smoke_datasets, tmp_path):
 
 def test_checkpoint_of_other_method_defaults_is_refused(smoke_datasets, tmp_path, monkeypatch):
     """A default changed between the interruption and the resume: the checkpoint is not finished under it."""
+    import dataclasses
+
     from llit_bench.methods import method_class
 
     cfg = _cfg(smoke_datasets, tmp_path, "ewc", max_steps=20)
     run(cfg)
-    monkeypatch.setattr(method_class("ewc"), "defaults", method_class("ewc").defaults | {"coef": 1.0})
+    ewc = method_class("ewc")
+    changed = dataclasses.make_dataclass("EWCConfig", [("coef", float, 1.0)], bases=(ewc.Config,), frozen=True)
+    monkeypatch.setattr(ewc, "Config", changed)
     with pytest.raises(LlitError, match="belongs to a different run configuration; delete it or rerun with --no-resume"):
         run(_cfg(smoke_datasets, tmp_path, "ewc"))
 
@@ -172,7 +184,7 @@ def test_mixed_cross_domain_sequence_runs_end_to_end(tmp_path, minari_root):
         progress=False,
     )
     result = run(cfg)
-    assert np.asarray(result["success_matrix"]["success"]).shape == (6, 3)
-    assert result["method"]["config"]["model"]["state_dim"] == max(len(get_task(t).obs_descriptions["space"]) for t in tasks)
+    assert np.asarray(result.success_matrix.success).shape == (6, 3)
+    assert result.method.config["model"]["state_dim"] == max(len(get_task(t).obs_descriptions["space"]) for t in tasks)
     assert {get_task(t).domain for t in tasks} >= {"metaworld", "classic"}
-    assert all(d["in_manifest"] for d in result["datasets"])
+    assert all(d["in_manifest"] for d in result.datasets)

@@ -21,9 +21,7 @@ from .rollout import run_episodes
 
 
 def success_within(card, episode: dict[str, Any], h: int) -> bool:
-    if card.success.kind == "info":
-        return bool(episode["infos"][card.success.key][1 : h + 1].any())
-    return float(episode["rewards"][:h].sum()) >= card.success.threshold
+    return card.success.of_episode(episode["rewards"], episode.get("infos", {}).get(card.success.key), within=h)
 
 
 def measure_task(task_id: str, episodes: int, horizons: list[int], seed: int = 0) -> dict[str, Any]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import LlitError
+from ..store import dataset_entry, dataset_exists, datasets_root, minari_root, update_manifest
 from ..tasks import card_for_env_id, list_tasks
-from .writer import dataset_exists, datasets_root, minari_root
 
 
 def register_external(dataset_id: str, root: str | None = None, manifest: str | None = None) -> dict[str, Any]:
@@ -33,8 +33,6 @@ def register_external(dataset_id: str, root: str | None = None, manifest: str | 
         raise LlitError(
             f"{dataset_id}: observation has {obs_dim} dims but the card of {card.id} describes {len(card.obs_descriptions['space'])}"
         )
-    from ..manifest import dataset_entry, update_manifest
-
     entry = dataset_entry(dataset_id, root)
     entry["task"] = card.id
     entry["external"] = True

@@ -1,12 +1,8 @@
 """Run episodes of a task into NumPy buffers: the inner loop of collection.
 
-Seeds and goals are a function of (seed, episode index) only, so any split of episodes across
-workers gives the same data:
-- episode seed `seed * 100_000 + index` (classic/MuJoCo: `reset(seed=...)`); evaluation seeds start
-  at `EVAL_SEED_BASE` and never overlap;
-- Meta-World: `task_seed = seed * 1000 + index // 40` and `goal_index = index % 40`, so collection
-  uses goals 0-39 of each draw and evaluation keeps 40-49;
-- the action-noise generator is `default_rng([seed, index])`.
+Seeds and goals of every episode come from `llit_bench.envs.seeds` (a function of the collection
+seed and the episode index only, disjoint from evaluation's); the action-noise generator is
+`default_rng([seed, index])`.
 """
 
 from __future__ import annotations
@@ -17,13 +13,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..envs.metaworld_env import COLLECTION_GOALS
+from ..envs import collection_reset, make_env
 from ..experts import make_expert
 from ..tasks import TaskCard, get_task
 from .qualities import choose_action, episode_quality
-
-EVAL_SEED_BASE = 1_000_000_000
-MAX_SEED = 9_999  # keeps collection seeds below EVAL_SEED_BASE
 
 
 @dataclass(frozen=True)
@@ -41,17 +34,9 @@ def plan_episodes(card: TaskCard, quality: str, indices: range | list[int], seed
     plans = []
     for i in indices:
         q = episode_quality(quality, np.random.default_rng([seed, i, 1]))
-        options = None
-        if card.domain == "metaworld":
-            n = len(COLLECTION_GOALS)
-            options = {"task_seed": seed * 1000 + i // n, "goal_index": COLLECTION_GOALS[i % n]}
-        plans.append(EpisodePlan(index=i, seed=seed * 100_000 + i, quality=q, options=options))
+        env_seed, options = collection_reset(seed, i, card.domain)
+        plans.append(EpisodePlan(index=i, seed=env_seed, quality=q, options=options))
     return plans
-
-
-def make_env(card: TaskCard, horizon: int | None = None) -> gym.Env:
-    """The task's env with its time limit set to `horizon` (the card's by default)."""
-    return gym.make(card.env_id, max_episode_steps=horizon or card.horizon, disable_env_checker=True, **card.env_kwargs)
 
 
 def run_episode(env: gym.Env, card: TaskCard, expert, plan: EpisodePlan, seed: int) -> dict[str, Any]:
@@ -99,9 +84,7 @@ def run_episode(env: gym.Env, card: TaskCard, expert, plan: EpisodePlan, seed: i
 
 def episode_success(card: TaskCard, episode: dict[str, Any]) -> bool:
     """The card's success rule applied to a collected episode."""
-    if card.success.kind == "info":
-        return bool(episode["infos"][card.success.key].any())
-    return float(episode["rewards"].sum()) >= card.success.threshold
+    return card.success.of_episode(episode["rewards"], episode.get("infos", {}).get(card.success.key))
 
 
 _ENV_CACHE: dict[tuple[str, int], tuple[gym.Env, Any]] = {}

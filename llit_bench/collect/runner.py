@@ -7,7 +7,6 @@ command loads those and collects only the rest. A dataset appears under its id o
 
 from __future__ import annotations
 
-import json
 import os
 import pickle
 import shutil
@@ -25,19 +24,14 @@ import numpy as np
 from tqdm import tqdm
 
 from .. import __version__
-from ..errors import LlitError
+from ..envs import MAX_SEED
+from ..errors import Interrupted, LlitError
 from ..provenance import command_line, git_revision, package_versions, stable_hash
+from ..store import STAGING, dataset_entry, dataset_exists, dataset_id, datasets_root, read_metadata, update_manifest
 from ..tasks import TaskCard, domain_available, get_sequence, get_task
 from .qualities import QUALITIES, quality_record
-from .rollout import MAX_SEED, episode_success, run_episodes, spaces_of
-from .writer import STAGING, clean_staging, dataset_exists, dataset_path, datasets_root, write_dataset
-
-DATASET_VERSION = 0  # bump when anything that changes the data of an id changes
-
-
-def dataset_id(card: TaskCard, quality: str) -> str:
-    """`llit/<domain>/<task>/<quality>-v<N>`, e.g. `llit/metaworld/hammer-v3/expert-v0`."""
-    return f"llit/{card.domain}/{card.name}/{quality}-v{DATASET_VERSION}"
+from .rollout import episode_success, run_episodes, spaces_of
+from .writer import clean_staging, write_dataset
 
 
 @dataclass
@@ -178,7 +172,7 @@ def plan_jobs(cfg: CollectConfig) -> tuple[list[TaskJob], list[str]]:
 
 
 def _existing_message(did: str, cfg: CollectConfig) -> str:
-    meta = json.loads((dataset_path(did, cfg.root) / "data" / "metadata.json").read_text())
+    meta = read_metadata(did, cfg.root)
     llit = meta.get("llit", {})
     differs = llit.get("seed") != cfg.seed or meta.get("total_episodes") != cfg.episodes
     note = " (differs from this request)" if differs else ""
@@ -295,13 +289,11 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
     except KeyboardInterrupt:
         bar.close()
         saved = sum(len(j.done) for j in jobs)
-        raise LlitError(
+        raise Interrupted(
             f"interrupted: {len(written)} dataset(s) written, {saved} chunk(s) kept; rerun the same command to finish the rest"
         ) from None
     bar.close()
     if cfg.manifest:
-        from ..manifest import dataset_entry, update_manifest
-
         ids = dict.fromkeys(dataset_id(get_task(t), cfg.quality) for t in cfg.tasks)
         ids = [i for i in ids if dataset_exists(i, cfg.root)]
         update_manifest(cfg.manifest, Path(cfg.manifest).stem, [dataset_entry(i, cfg.root) for i in ids])

@@ -7,51 +7,18 @@ where `minari.load_dataset` would find it. Minari skips hidden folders when it l
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 import shutil
 import uuid
 import warnings
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
+from ..store import STAGING, datasets_root, minari_root
 from ..tasks import TaskCard
-
-STAGING = ".llit-staging"
-
-
-def datasets_root(root: str | os.PathLike | None = None) -> Path:
-    """The Minari datasets root: `root`, else `$MINARI_DATASETS_PATH`, else `~/.minari/datasets`."""
-    if root is not None:
-        return Path(root).expanduser().resolve()
-    env = os.environ.get("MINARI_DATASETS_PATH")
-    return Path(env).expanduser().resolve() if env else Path.home() / ".minari" / "datasets"
-
-
-def dataset_path(dataset_id: str, root: str | os.PathLike | None = None) -> Path:
-    return datasets_root(root) / dataset_id
-
-
-def dataset_exists(dataset_id: str, root: str | os.PathLike | None = None) -> bool:
-    return (dataset_path(dataset_id, root) / "data" / "metadata.json").exists()
-
-
-@contextlib.contextmanager
-def minari_root(path: Path) -> Iterator[None]:
-    """Point Minari at `path` for the duration (Minari reads the root from the environment)."""
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(path)
-    try:
-        yield
-    finally:
-        if old is None:
-            del os.environ["MINARI_DATASETS_PATH"]
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = old
 
 
 def env_spec(card: TaskCard, horizon: int) -> gym.envs.registration.EnvSpec:

@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ..provenance import package_versions
+from ..store import locate_dataset
 from ..tasks import get_sequence, get_task
-from .loading import load_task_data, locate_dataset
+from .loading import load_task_data
 from .windows import state_moments
 
 

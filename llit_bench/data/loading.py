@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from ..collect.runner import dataset_id as make_dataset_id
-from ..collect.writer import dataset_path, datasets_root
 from ..errors import LlitError
-from ..provenance import sha256_file
+from ..store import DATA_FILE, data_dir, expected_sha256, locate_dataset, read_metadata, sha256_file
 from ..tasks import TaskCard
 
 
@@ -48,29 +47,18 @@ class TaskData:
         return len(self.rewards)
 
 
-def locate_dataset(card: TaskCard, quality: str, root: str | None = None) -> str:
-    """Id of the task's dataset; a clear error with the command to make it if it is missing."""
-    did = make_dataset_id(card, quality)
-    if not (dataset_path(did, root) / "data" / "main_data.hdf5").exists():
-        raise LlitError(
-            f"dataset {did} not found under {datasets_root(root)}; make it with `llit-bench collect --task {card.id} --quality {quality}`"
-        )
-    return did
-
-
 def load_task_data(card: TaskCard, dataset_id: str, root: str | None = None, expected_sha256: str | None = None) -> TaskData:
     """Read a dataset with h5py once (Minari's on-disk layout) into flat arrays."""
     import h5py
 
-    data_dir = dataset_path(dataset_id, root) / "data"
-    hdf5 = data_dir / "main_data.hdf5"
+    hdf5 = data_dir(dataset_id, root) / DATA_FILE
     digest = sha256_file(hdf5)
     if expected_sha256 is not None and digest != expected_sha256:
         raise LlitError(
             f"{hdf5}: sha256 {digest[:12]}… differs from the manifest's {expected_sha256[:12]}…; "
             "re-collect it, or pass --allow-dataset-mismatch to use it anyway (the result records the hash)"
         )
-    meta = json.loads((data_dir / "metadata.json").read_text())
+    meta = read_metadata(dataset_id, root)
     discrete = json.loads(meta["action_space"]).get("type") == "Discrete"
     n_actions = json.loads(meta["action_space"]).get("n") if discrete else None
     obs, act, rew, ts, ep_of, starts, lengths, succ = [], [], [], [], [], [], [], []
@@ -89,10 +77,8 @@ def load_task_data(card: TaskCard, dataset_id: str, root: str | None = None, exp
             ep_of.append(np.full(n, e, dtype=np.int64))
             starts.append(offset)
             lengths.append(n)
-            if card.success.kind == "info" and "infos" in g:
-                succ.append(bool(g["infos"][card.success.key][()].any()))
-            else:
-                succ.append(float(r.sum()) >= (card.success.threshold or 0.0))
+            flags = g["infos"][card.success.key][()] if "infos" in g and card.success.key in g["infos"] else None
+            succ.append(card.success.of_episode(r, flags))
             offset += n
     rewards = np.concatenate(rew)
     rtg = np.concatenate([np.cumsum(r[::-1])[::-1] for r in rew]).astype(np.float32) / np.float32(card.reward_scale)
@@ -111,3 +97,30 @@ def load_task_data(card: TaskCard, dataset_id: str, root: str | None = None, exp
         episode_success=np.asarray(succ),
         discrete=discrete,
     )
+
+
+@dataclass
+class DatasetLoader:
+    """The datasets of a run: each read once from `root`, its sha256 checked against the manifest of
+    the sequence it is loaded for (`llit_bench.store.manifest_path`), unless `allow_mismatch`."""
+
+    root: str | None = None
+    """Minari datasets root (None: `$MINARI_DATASETS_PATH` or `~/.minari/datasets`)"""
+    manifest_dir: str | Path = "datasets"
+    """where the manifests are"""
+    allow_mismatch: bool = False
+    """use datasets whose sha256 differs from the manifest, or that no manifest lists (recorded in the result)"""
+    loaded: dict[str, TaskData] = field(default_factory=dict, repr=False)
+
+    def __call__(self, card: TaskCard, quality: str, sequence: str) -> TaskData:
+        did = locate_dataset(card, quality, self.root)
+        if did not in self.loaded:
+            expected = None if self.allow_mismatch else expected_sha256(sequence, did, self.manifest_dir)
+            self.loaded[did] = load_task_data(card, did, self.root, expected_sha256=expected)
+        return self.loaded[did]
+
+    def by_id(self, dataset_id: str) -> TaskData:
+        """A dataset this loader has read (checkpoints name datasets by id)."""
+        if dataset_id not in self.loaded:
+            raise LlitError(f"dataset {dataset_id} was not loaded by this run; the checkpoint belongs to another sequence")
+        return self.loaded[dataset_id]

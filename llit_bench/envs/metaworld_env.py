@@ -4,7 +4,7 @@ Why not `gym.make("Meta-World/MT1", ...)`: Meta-World registers a lambda entry p
 gymnasium cannot serialise (so Minari cannot store the spec), and `reset(seed=...)` is ignored.
 Here the goal is chosen explicitly: `MT1(name, seed=task_seed)` draws 50 goal configurations, and
 `reset(options={"goal_index": k, "task_seed": s})` sets `train_tasks[k]` of that draw. With the goal
-fixed, an episode is deterministic. Collection uses goal indices 0-39 and evaluation 40-49.
+fixed, an episode is deterministic. Which goals collection and evaluation use: `seeds.py`.
 """
 
 from __future__ import annotations
@@ -15,9 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-N_GOALS = 50
-COLLECTION_GOALS = tuple(range(40))
-EVALUATION_GOALS = tuple(range(40, 50))
+from .seeds import N_GOALS
 
 
 @lru_cache(maxsize=64)

@@ -22,7 +22,7 @@ def _worker(conn, episodes: list[EvalEpisode]) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool
-    from ..collect.rollout import make_env
+    from ..envs import make_env
 
     envs = [make_env(get_task(e.task_id), e.horizon) for e in episodes]
     cards = [get_task(e.task_id) for e in episodes]
@@ -40,9 +40,7 @@ def _worker(conn, episodes: list[EvalEpisode]) -> None:
                     continue
                 a = int(actions[i]) if card.discrete_actions else actions[i]
                 obs, r, term, trunc, info = env.step(a)
-                out.append(
-                    (obs, float(r), bool(term or trunc), bool(info.get(card.success.key, False)) if card.success.kind == "info" else False)
-                )
+                out.append((obs, float(r), bool(term or trunc), bool(info.get(card.success.key, False))))
             conn.send(out)
         elif cmd == "close":
             for env in envs:
@@ -153,7 +151,7 @@ def evaluate(
     rtg[:, 0, 0] = target_return
     active = np.ones(N, dtype=bool)
     ret = np.zeros(N)
-    success = np.zeros(N, dtype=bool)
+    success = np.zeros(N, dtype=bool)  # info[key] seen at some step; judged by each card's rule at the end
     steps = 0
     for t in range(H):
         lo = max(0, t - K + 1)
@@ -197,9 +195,7 @@ def evaluate(
                 rtg[rows, t + 1, 0] -= delta.float()
         if not active.any():
             break
-    for i, c in enumerate(cards):
-        if c.success.kind == "return":
-            success[i] = ret[i] >= c.success.threshold
+    success = np.array([c.success.judge(seen, r) for c, seen, r in zip(cards, success, ret)])
     per_task_s = np.zeros(n_tasks)
     per_task_r = np.zeros(n_tasks)
     for k in range(n_tasks):

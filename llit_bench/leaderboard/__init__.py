@@ -2,13 +2,16 @@
 
 from .build import build
 from .compare import compare, format_comparison, runs_of, sign_flip_p
-from .validate import result_problems, submission_problems, validate_file
+from .references import load_references
+from .validate import load_result, result_problems, submission_problems, validate_file
 from .verify import pack, verify
 
 __all__ = [
     "build",
     "compare",
     "format_comparison",
+    "load_references",
+    "load_result",
     "pack",
     "result_problems",
     "runs_of",

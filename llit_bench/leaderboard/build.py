@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LlitError
-from ..protocol.transfer import forward_transfer_of, load_references
+from ..protocol.result import Result
+from ..protocol.transfer import forward_transfer_of
 from ..provenance import atomic_write_text
+from .references import load_references
 from .validate import read_json, submission_problems
 
 METRICS = ("P", "F", "G")
@@ -38,27 +40,27 @@ def _aggregate(values: list[float]) -> tuple[float, float, float, float]:
 
 
 def summarise(sub: dict, references: dict | None = None) -> dict:
-    runs = sorted(sub["runs"], key=lambda r: r["seed"])
-    row = {"method": sub["method"], "seeds": [r["seed"] for r in runs], "submitter": sub["submitter"], "code": sub["code"]}
+    runs = sorted((Result.from_dict(r) for r in sub["runs"]), key=lambda r: r.seed)
+    row = {"method": sub["method"], "seeds": [r.seed for r in runs], "submitter": sub["submitter"], "code": sub["code"]}
     for m in METRICS:
-        row[m] = _aggregate([r["metrics"][m] for r in runs])
+        row[m] = _aggregate([r.metrics[m] for r in runs])
     fts = [forward_transfer_of(r, references or {}) for r in runs]
     row["FT"] = _aggregate(fts) if all(ft is not None for ft in fts) else None
-    first = runs[0]
+    first = runs[0].method
     marks = []
-    if first["method"]["task_aware"]:
+    if first.task_aware:
         marks.append("task-aware")
-    if first["method"]["joint"]:
+    if first.joint:
         marks.append("joint")
-    if first["method"].get("uses_language"):
-        lang = first["method"]["config"].get("language", {})
+    if first.uses_language:
+        lang = first.config.get("language", {})
         sources = sorted({t["provenance"]["content"].get("backend", "?") for t in lang.get("tasks", {}).values()}) or ["?"]
         marks.append(f"language ({lang.get('level', '?')} level, {'/'.join(sources)})")
     row["marks"] = ", ".join(marks)
-    row["hardware"] = first["hardware"].get("cpu", "?")
+    row["hardware"] = runs[0].hardware.get("cpu", "?")
     row["verified"] = "yes" if sub.get("verified", {}).get("passed") else "no"
-    steps = np.asarray(first["success_matrix"]["steps"])
-    row["curve"] = (steps, np.mean([np.mean(r["success_matrix"]["success"], axis=1) for r in runs], axis=0))
+    steps = np.asarray(runs[0].success_matrix.steps)
+    row["curve"] = (steps, np.mean([np.mean(r.success_matrix.success, axis=1) for r in runs], axis=0))
     return row
 
 

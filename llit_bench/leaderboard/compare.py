@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LlitError
+from ..protocol.result import Result
 from ..protocol.transfer import forward_transfer_of
 from .build import bootstrap_interval
 from .validate import read_json, result_problems
@@ -33,7 +34,7 @@ MAX_EXACT_SEEDS = 16  # 2^16 sign patterns; beyond that the test would need samp
 TIE = 1e-9
 
 
-def runs_of(spec: str, manifest_dir: str | Path = "datasets") -> list[dict]:
+def runs_of(spec: str, manifest_dir: str | Path = "datasets") -> list[Result]:
     """The validated runs named by `spec`: a submission file, one result file, or a glob of result files."""
     paths = [Path(spec)] if Path(spec).is_file() else [Path(p) for p in sorted(glob.glob(spec))]
     if not paths:
@@ -45,7 +46,7 @@ def runs_of(spec: str, manifest_dir: str | Path = "datasets") -> list[dict]:
             problems = result_problems(run, manifest_dir)
             if problems:
                 raise LlitError(f"{path}: {problems[0]} (llit-bench leaderboard validate {path})")
-            runs.append(run)
+            runs.append(Result.from_dict(run))
     return runs
 
 
@@ -59,21 +60,17 @@ def sign_flip_p(diffs: np.ndarray) -> float:
     return float((np.abs((signs * d).mean(1)) >= observed - 1e-12).mean())
 
 
-def _identity(run: dict) -> tuple:
-    return run["sequence"]["name"], run["protocol"]["id"], run["protocol"]["version"]
+def _backbone(run: Result) -> str | None:
+    return (run.method.config.get("pretrained_on") or {}).get("key")
 
 
-def _backbone(run: dict) -> str | None:
-    return (run["method"]["config"].get("pretrained_on") or {}).get("key")
-
-
-def compare(runs_a: list[dict], runs_b: list[dict], references: dict | None = None) -> dict:
+def compare(runs_a: list[Result], runs_b: list[Result], references: dict | None = None) -> dict:
     """Per-seed differences A − B of P, F, G (and FT where both have it) over the seeds both have."""
-    ids = {_identity(r) for r in runs_a + runs_b}
+    ids = {r.identity for r in runs_a + runs_b}
     if len(ids) != 1:
         found = ", ".join(f"{s} · {p} v{v}" for s, p, v in sorted(ids))
         raise LlitError(f"compare: the runs are on different sequences or protocol versions ({found}); compare like with like")
-    by_a, by_b = ({r["seed"]: r for r in runs} for runs in (runs_a, runs_b))
+    by_a, by_b = ({r.seed: r for r in runs} for runs in (runs_a, runs_b))
     for name, runs, by in (("A", runs_a, by_a), ("B", runs_b, by_b)):
         if len(by) != len(runs):
             raise LlitError(f"compare: side {name} has two runs of one seed; give each seed once")
@@ -82,15 +79,15 @@ def compare(runs_a: list[dict], runs_b: list[dict], references: dict | None = No
         raise LlitError(f"compare: no seed in common (A has {sorted(by_a)}, B has {sorted(by_b)})")
     sequence, protocol, version = ids.pop()
     out = {
-        "A": runs_a[0]["method"]["name"],
-        "B": runs_b[0]["method"]["name"],
+        "A": runs_a[0].method.name,
+        "B": runs_b[0].method.name,
         "sequence": sequence,
         "protocol": f"{protocol} v{version}",
         "seeds": seeds,
         "same_backbone": [_backbone(by_a[s]) is not None and _backbone(by_a[s]) == _backbone(by_b[s]) for s in seeds],
         "metrics": {},
     }
-    values = {m: ([by_a[s]["metrics"][m] for s in seeds], [by_b[s]["metrics"][m] for s in seeds]) for m in ("P", "F", "G")}
+    values = {m: ([by_a[s].metrics[m] for s in seeds], [by_b[s].metrics[m] for s in seeds]) for m in ("P", "F", "G")}
     if references:
         fa, fb = ([forward_transfer_of(by[s], references) for s in seeds] for by in (by_a, by_b))
         if all(x is not None for x in fa + fb):

@@ -1,9 +1,10 @@
 """Validation of results and submissions: every problem found, one line each, naming the field.
 
 Checks: the JSON parses; the JSON Schema (`schemas/*.schema.json`, versioned); P, F and G
-recomputed from the success matrix; dataset ids and sha256 against `datasets/*.json`; the
-protocol id and version against the protocol files; seeds against the protocol's seeds; a
-submission holds one method, sequence and protocol, and at least MIN_SEEDS distinct seeds.
+recomputed from the success matrix; dataset ids and sha256 against the manifest of the result's
+sequence (`store.manifest_path`); the protocol id and version against the protocol files; seeds
+against the protocol's seeds; a submission holds one method, sequence and protocol, and at least
+MIN_SEEDS distinct seeds.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import LlitError
-from ..manifest import manifest_hashes
 from ..protocol.metrics import compute_metrics
+from ..protocol.result import Result
 from ..protocol.spec import load_protocol
+from ..store import manifest_entries, manifest_path
 
 MIN_SEEDS = 3
 TOLERANCE = 1e-6  # recomputed metrics must match to rounding
@@ -55,33 +57,47 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
     if p:
         return [f"{where}{x}" for x in p]
     out = []
-    sm = result["success_matrix"]
+    r = Result.from_dict(result)
+    sm = r.success_matrix
     try:
-        proto = load_protocol(result["protocol"]["id"])
+        proto = load_protocol(r.protocol.id)
     except LlitError as e:
         return [f"{where}protocol.id: {e}"]
-    if result["protocol"]["version"] != proto.version:
-        out.append(f"{where}protocol.version: {result['protocol']['version']}, but protocol {proto.id} is version {proto.version}")
-    if result["seed"] not in proto.seeds:
-        out.append(f"{where}seed: {result['seed']} is not one of protocol {proto.id}'s seeds {list(proto.seeds)}")
-    n_tasks = len(result["sequence"]["tasks"])
-    if any(len(row) != n_tasks for row in sm["success"]) or len(sm["success"]) != len(sm["steps"]):
-        return out + [f"{where}success_matrix: shape does not match {len(sm['steps'])} evaluations × {n_tasks} tasks"]
+    if r.protocol.version != proto.version:
+        out.append(f"{where}protocol.version: {r.protocol.version}, but protocol {proto.id} is version {proto.version}")
+    if r.seed not in proto.seeds:
+        out.append(f"{where}seed: {r.seed} is not one of protocol {proto.id}'s seeds {list(proto.seeds)}")
+    n_tasks = len(r.sequence.tasks)
+    if any(len(row) != n_tasks for row in sm.success) or len(sm.success) != len(sm.steps):
+        return out + [f"{where}success_matrix: shape does not match {len(sm.steps)} evaluations × {n_tasks} tasks"]
     try:
-        spec = result["protocol"]["spec"]
-        metrics = compute_metrics(sm["success"], sm["steps"], spec["steps_per_task"], spec["threshold"], spec["consecutive"])
+        spec = r.protocol.spec
+        metrics = compute_metrics(sm.success, sm.steps, spec["steps_per_task"], spec["threshold"], spec["consecutive"])
     except (KeyError, ValueError) as e:
         return out + [f"{where}success_matrix: metrics cannot be recomputed ({e})"]
     for k, v in metrics.items():
-        if k in result["metrics"] and abs(result["metrics"][k] - v) > TOLERANCE:
-            out.append(f"{where}metrics.{k}: {result['metrics'][k]} but the success matrix gives {v:.6g}")
-    hashes = manifest_hashes(manifest_dir)
-    for i, d in enumerate(result["datasets"]):
+        if k in r.metrics and abs(r.metrics[k] - v) > TOLERANCE:
+            out.append(f"{where}metrics.{k}: {r.metrics[k]} but the success matrix gives {v:.6g}")
+    try:
+        manifest = manifest_path(r.sequence.name, manifest_dir)
+        hashes = {k: e["sha256"] for k, e in manifest_entries(manifest).items()}
+    except LlitError as e:
+        return out + [f"{where}sequence.name: {e}"]
+    for i, d in enumerate(r.datasets):
         if d["id"] not in hashes:
-            out.append(f"{where}datasets[{i}].id: {d['id']} is in no manifest under {manifest_dir}/")
+            out.append(f"{where}datasets[{i}].id: {d['id']} is not in {manifest}")
         elif hashes[d["id"]] != d["sha256"]:
-            out.append(f"{where}datasets[{i}].sha256: {d['sha256'][:12]}… differs from the manifest's {hashes[d['id']][:12]}… ({d['id']})")
+            out.append(f"{where}datasets[{i}].sha256: {d['sha256'][:12]}… differs from {manifest}'s {hashes[d['id']][:12]}… ({d['id']})")
     return out
+
+
+def load_result(path: Path, manifest_dir: str | Path = "datasets") -> Result:
+    """A validated result file; a one-line error naming its first problem."""
+    doc = read_json(path)
+    problems = result_problems(doc, manifest_dir) if isinstance(doc, dict) else ["(top level): not a JSON object"]
+    if problems:
+        raise LlitError(f"{path}: {problems[0]} (llit-bench leaderboard validate {path})")
+    return Result.from_dict(doc)
 
 
 def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_seeds: int = MIN_SEEDS) -> list[str]:

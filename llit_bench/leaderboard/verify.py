@@ -1,5 +1,8 @@
 """Pack runs into a submission; re-run one seed of a submission and compare success matrices.
 
+The rerun is rebuilt from what the result records, not from what it was given: the method and its
+resolved config (`methods.from_record`), the sequence, protocol and seed.
+
 Tolerance: the largest absolute difference between two entries of the success matrix. On the
 machine kind a run was made on, a rerun is exact (0.0; the protocol fixes every seed). Across
 CPUs, float reductions differ in their last bits and a policy can flip an episode: the default
@@ -17,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LlitError
+from ..methods import from_record
+from ..protocol.result import Result
 from ..provenance import atomic_write_text, git_revision, hardware
 from .validate import read_json, submission_problems
 
@@ -24,18 +29,18 @@ DEFAULT_TOLERANCE = 0.2
 
 
 def pack(result_files: list[Path], submitter: str, code: str) -> dict:
-    runs = [read_json(p) for p in result_files]
+    runs = [Result.from_dict(read_json(p)) for p in result_files]
     if not runs:
         raise LlitError("pack: no result files given")
     first = runs[0]
     return {
         "schema_version": 1,
-        "method": first["method"]["name"],
-        "sequence": first["sequence"]["name"],
-        "protocol": first["protocol"]["id"],
+        "method": first.method.name,
+        "sequence": first.sequence.name,
+        "protocol": first.protocol.id,
         "submitter": submitter,
         "code": code,
-        "runs": sorted(runs, key=lambda r: r["seed"]),
+        "runs": [r.to_dict() for r in sorted(runs, key=lambda r: r.seed)],
     }
 
 
@@ -60,13 +65,14 @@ def verify(
     problems = submission_problems(sub, manifest_dir)
     if problems:
         raise LlitError(f"{path}: {problems[0]}; fix it before verifying (llit-bench leaderboard validate {path})")
-    runs = {r["seed"]: r for r in sub["runs"]}
+    runs = {r.seed: r for r in (Result.from_dict(d) for d in sub["runs"])}
     seed = min(runs) if seed is None else seed
     if seed not in runs:
         raise LlitError(f"{path}: no run with seed {seed}; it has {sorted(runs)}")
     recorded = runs[seed]
-    rc = recorded["run_config"]
-    threads = recorded.get("hardware", {}).get("torch_threads")
+    rc = recorded.run_config
+    config = from_record(recorded.method.name, recorded.method.config)
+    threads = recorded.hardware.get("torch_threads")
     if threads:  # the run's float reductions split over this many threads; rerun with the same
         import torch
 
@@ -74,20 +80,20 @@ def verify(
     folder = contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory()
     with folder as tmp:
         cfg = RunConfig(
-            method=rc["method"],
-            sequence=rc["sequence"],
-            protocol=rc["protocol"],
-            seed=rc["seed"],
+            method=recorded.method.name,
+            sequence=recorded.sequence.name,
+            protocol=recorded.protocol.id,
+            seed=recorded.seed,
             out=tmp,
             root=root if root is not None else rc.get("root"),
             manifest_dir=manifest_dir,
             eval_workers=rc.get("eval_workers", 2),
             resume=bool(keep),
             progress=False,
-            extra=rc.get("extra", {}),
+            extra=config.to_dict(),
         )
         fresh = run(cfg)
-    a, b = np.asarray(recorded["success_matrix"]["success"]), np.asarray(fresh["success_matrix"]["success"])
+    a, b = np.asarray(recorded.success_matrix.success), np.asarray(fresh.success_matrix.success)
     if a.shape != b.shape:
         raise LlitError(f"verify: the rerun's success matrix has shape {b.shape}, the submission's {a.shape}")
     gap = np.abs(a - b)
@@ -99,11 +105,11 @@ def verify(
         "tolerance": tolerance,
         "passed": diff <= tolerance,
         "entries_differing": int(len(differ)),
-        "first_difference": _first_difference(recorded["success_matrix"], a, b, differ),
+        "first_difference": _first_difference(recorded.success_matrix, a, b, differ),
         "hardware": hardware().get("cpu"),
         # a rerun on other code can pass only by tolerance: say which code ran, next to the run's
         "git_revision": git_revision(),
-        "run_git_revision": recorded.get("git_revision"),
+        "run_git_revision": recorded.git_revision,
         "date": datetime.now(timezone.utc).date().isoformat(),
     }
     if keep:
@@ -114,9 +120,9 @@ def verify(
     return record
 
 
-def _first_difference(matrix: dict, a: np.ndarray, b: np.ndarray, differ: np.ndarray) -> dict | None:
+def _first_difference(matrix, a: np.ndarray, b: np.ndarray, differ: np.ndarray) -> dict | None:
     """The earliest evaluation at which the rerun differs: where to start looking."""
     if not len(differ):
         return None
     i, j = (int(x) for x in differ[0])  # argwhere is in row-major order: earliest evaluation first
-    return {"step": matrix["steps"][i], "task": matrix["tasks"][j], "recorded": float(a[i, j]), "rerun": float(b[i, j])}
+    return {"step": matrix.steps[i], "task": matrix.tasks[j], "recorded": float(a[i, j]), "rerun": float(b[i, j])}

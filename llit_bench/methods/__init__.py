@@ -1,11 +1,19 @@
-"""Continual-learning methods, registered by name with string entry points (loaded lazily)."""
+"""Continual-learning methods, registered by name with string entry points (loaded lazily).
+
+Adding a method: one module with a `Method` subclass (its `Config` dataclass of coefficients, each
+field with a docstring naming the default's source) and one line in `METHODS`.
+"""
 
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 from ..errors import LlitError
-from .base import Method, TrainConfig
+from .base import Method
+from .config import MethodConfig, field_docs
+from .context import RunContext
+from .train_config import TrainConfig
 
 METHODS: dict[str, str] = {
     "finetune": "llit_bench.methods.base:Method",
@@ -30,4 +38,35 @@ def method_class(name: str) -> type[Method]:
     return getattr(importlib.import_module(module), attr)
 
 
-__all__ = ["METHODS", "Method", "TrainConfig", "method_class"]
+def method_config(name: str, overrides: dict[str, Any] | None = None) -> MethodConfig:
+    """The method's config with `overrides` (from `--set`) applied; a one-line error listing the
+    valid keys on an unknown key or a wrong type. Nothing is loaded or trained."""
+    return method_class(name).Config.from_overrides(overrides or {}, name)
+
+
+def build_method(name: str, overrides: dict[str, Any] | None, ctx: RunContext) -> Method:
+    return method_class(name)(method_config(name, overrides), ctx)
+
+
+def from_record(name: str, config: dict[str, Any]) -> MethodConfig:
+    """The resolved config a result's method record (`method.name`, `method.config`) was run with;
+    the same errors as `--set` when the record names a coefficient this version does not have."""
+    try:
+        coefficients = config["train"]["extra"]
+    except (KeyError, TypeError):
+        raise LlitError(f"{name}: the result records no method config (method.config.train.extra)") from None
+    return method_config(name, coefficients)
+
+
+__all__ = [
+    "METHODS",
+    "Method",
+    "MethodConfig",
+    "RunContext",
+    "TrainConfig",
+    "build_method",
+    "field_docs",
+    "from_record",
+    "method_class",
+    "method_config",
+]

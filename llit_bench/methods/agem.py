@@ -8,24 +8,32 @@ g·g_ref < 0 then g ← g − (g·g_ref / g_ref·g_ref) g_ref.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
 from ..data.windows import concat_batches, windows_at
 from ..models.dt import dt_loss
 from .base import Method
+from .config import MethodConfig
+
+
+@dataclass(frozen=True)
+class AGEMConfig(MethodConfig):
+    memory_windows_per_task: int = 500
+    """windows of K = 20 steps kept per finished task: 10k transitions, Continual World's A-GEM memory per task"""
 
 
 class AGEM(Method):
     name = "agem"
-    defaults = {"memory_windows_per_task": 500}
+    Config = AGEMConfig
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
+    def build(self):
         self.memory: list[tuple] = []  # (TaskData, window starts)
 
     def end_task(self, task, data):
-        n = self.extra["memory_windows_per_task"]
+        n = self.cfg.memory_windows_per_task
         self.memory.append((data, self.rng.integers(0, len(data), size=n)))
 
     def memory_batch(self):
@@ -60,7 +68,4 @@ class AGEM(Method):
         return {"memory": [(d.dataset_id, s) for d, s in self.memory]}
 
     def load_extra_state(self, state):
-        self._pending_memory = state["memory"]  # resolved by the protocol, which holds the datasets
-
-    def attach_datasets(self, by_id):
-        self.memory = [(by_id[i], s) for i, s in getattr(self, "_pending_memory", [])]
+        self.memory = [(self.ctx.datasets.by_id(i), s) for i, s in state["memory"]]

@@ -1,24 +1,26 @@
 """The method interface, and the plain learner every baseline builds on.
 
-A method is told that a task begins (with its dataset and budget), trains one gradient step at a
-time, is told the task ended, and acts from observation histories. It is never told which task it
-is evaluated on, unless it declares `task_aware = True` (the result then says so).
+A method is built from its typed config (`Config`, coefficients) and the run's context
+(`RunContext`: data, dims, seed, cache, progress). It is told that a task begins (with its dataset
+and budget), trains one gradient step at a time, is told the task ended, and acts from observation
+histories. It is never told which task it is evaluated on, unless it declares `task_aware = True`
+(the result then says so).
 """
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 import torch
 
 from ..data.loading import TaskData
-from ..data.windows import Batch, SequenceDims, StateNormalizer, sample_windows
+from ..data.windows import Batch, sample_windows
 from ..models.dt import DecisionTransformer, DTConfig, configure_optimizer, dt_loss, predicted_actions
-from ..tasks import TaskCard
+from .config import MethodConfig
+from .context import RunContext
 
 
 def bf16_supported() -> bool:
@@ -30,56 +32,37 @@ def bf16_supported() -> bool:
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
-@dataclass
-class TrainConfig:
-    """Optimisation settings shared by every method (DT literature defaults, see the README)."""
-
-    lr: float = 5e-4
-    """peak AdamW learning rate"""
-    weight_decay: float = 1e-4
-    """AdamW weight decay on matrices"""
-    warmup_steps: int = 200
-    """linear warm-up at the start of every task (the optimiser is reset per task, as in Continual World)"""
-    grad_clip: float = 0.25
-    """global gradient-norm clip"""
-    batch_size: int = 64
-    """windows per gradient step"""
-    amp: str = "auto"
-    """bf16 autocast: auto (if the CPU has bf16 units), on, off"""
-    extra: dict[str, Any] = field(default_factory=dict)
-    """method-specific coefficients (see each method's docstring)"""
-
-
 class Method:
     """Plain sequential fine-tuning of one Decision Transformer: the `finetune` baseline."""
 
     name = "finetune"
+    Config: type[MethodConfig] = MethodConfig
     task_aware = False
     joint = False  # sees every task's data from the start (multitask)
     uses_language = False  # receives, with each observation, the text of its task's descriptions (LLIT)
-    defaults: dict[str, Any] = {}
-    load_dataset: Callable[[TaskCard, str], TaskData] | None = None
-    """`load(card, quality)` for data outside the sequence (l2m's pre-training set), set by the run:
-    its root and manifest checks; None: Minari's default root, unchecked"""
-    sequence_name: str | None = None
-    """the run's sequence (l2m resolves backbone=auto from it), set by the run"""
-    cache_dir: str | None = None
-    """where results that only depend on their inputs' hash may be kept (l2m's pre-trained backbones)"""
-    progress: bool = False
-    """show progress bars of long set-up work (pre-training)"""
 
-    def __init__(self, train: TrainConfig, model: DTConfig, dims: SequenceDims, norm: StateNormalizer, seed: int, n_tasks: int = 1):
-        self.train_cfg, self.model_cfg, self.dims, self.norm, self.seed, self.n_tasks = train, model, dims, norm, seed, n_tasks
-        self.extra = {**self.defaults, **train.extra}
-        torch.manual_seed(seed)
-        self.model = DecisionTransformer(model)
-        self.rng = np.random.default_rng([seed, 1])
+    def __init__(self, config: MethodConfig, ctx: RunContext):
+        self.cfg = config.resolve(ctx.sequence)  # every "auto" decided now; the result records this
+        self.ctx = ctx
+        self.train_cfg, self.model_cfg, self.dims, self.norm = ctx.train, self.model_config(ctx), ctx.dims, ctx.norm
+        self.seed, self.n_tasks = ctx.seed, ctx.n_tasks
+        torch.manual_seed(self.seed)
+        self.model = DecisionTransformer(self.model_cfg)
+        self.build()  # after the model: its modules draw from the same torch stream, in a fixed order
+        self.rng = np.random.default_rng([self.seed, 1])
         self.data: TaskData | None = None
         self.task = -1
         self.steps_in_task = 0
         self.task_steps = 0
+        self.use_amp = self.train_cfg.amp == "on" or (self.train_cfg.amp == "auto" and bf16_supported())
         self.optimizer = self.make_optimizer()
-        self.use_amp = train.amp == "on" or (train.amp == "auto" and bf16_supported())
+
+    def model_config(self, ctx: RunContext) -> DTConfig:
+        """The DT's shape; multitask adds a task embedding."""
+        return ctx.model
+
+    def build(self) -> None:
+        """Modules beside the DT (a pool, an ARM), built once at construction."""
 
     # -- what the protocol calls -------------------------------------------------------------
     def begin_sequence(self, datas: list[TaskData]) -> None:
@@ -183,8 +166,10 @@ class Method:
         pass
 
     def config(self) -> dict[str, Any]:
+        """The resolved configuration the result records (the coefficients under `train.extra`, as in
+        every result since schema 1); `methods.from_record` rebuilds the method from it."""
         return {
-            "train": asdict(self.train_cfg) | {"extra": self.extra},
+            "train": asdict(self.train_cfg) | {"extra": self.cfg.to_dict()},
             "model": asdict(self.model_cfg),
             "task_aware": self.task_aware,
             "joint": self.joint,

@@ -17,8 +17,7 @@ Meta-World task has the same text, so language cannot tell them apart.
   episodes of every task seen so far is recorded. With `arm_memory` = n > 0, the ARM keeps n
   training states (and their returns-to-go) of each earlier task, and half of every ARM batch
   comes from that memory: without it the ARM forgets earlier tasks, and evaluation shapes their
-  returns with a potential they were not trained with. Off (0) by default: every committed
-  result ran without it.
+  returns with a potential they were not trained with.
 Ablations: `llit-no-arm` (λ = 0, no ARM), `llit-no-lang` (state query only, ARM kept), `llit-human`
 (hand-written content and tips instead of the LLM's).
 """
@@ -26,6 +25,8 @@ Ablations: `llit-no-arm` (λ = 0, no ARM), `llit-no-lang` (state query only, ARM
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -33,36 +34,69 @@ import torch.nn.functional as F
 
 from ..models.arm import AuxiliaryRewardModel, spearman
 from ..models.pool import state_query
-from .l2m import L2M
+from .l2m import L2M, L2MConfig
 
 HELD_OUT = 0.1  # share of each dataset's episodes the ARM never trains on
+
+
+@dataclass(frozen=True)
+class LLITConfig(L2MConfig):
+    level: Literal["space", "task"] = "task"
+    """description level of Des_O and Des_A the language is inferred from (the seed paper describes each task's own objects)"""
+    language_backend: Literal["local", "openai", "human"] = "local"
+    """where content and tips come from: the embedded SmolLM2 (cached), an OpenAI-compatible server, or the human-written text"""
+    query_language: bool = True
+    """append the content embedding e_tn to the pool's query (Eq. 4 with language)"""
+    alpha: float = 1.0
+    """weight of e_tn against the unit state query in the pool's query; 1: equal norms (no source gives one)"""
+    arm: bool = True
+    """train the auxiliary reward model (Eq. 3) and shape returns-to-go with it"""
+    lam: float = 0.1
+    """λ of the potential shaping r' = r + λ (R_a(s') − R_a(s)); the seed paper states none, 0.1 keeps shaping below the scaled return"""
+    arm_steps: int = 300
+    """ARM gradient steps at the start of each task; sized to this CPU"""
+    arm_batch: int = 128
+    """states per ARM gradient step"""
+    arm_lr: float = 1e-3
+    """ARM AdamW learning rate (the DT literature's 1e-3 scale for small transformers)"""
+    arm_memory: int = 0
+    """training states (with returns-to-go) kept per earlier task for the ARM to replay; 0: none"""
+
+
+@dataclass(frozen=True)
+class LLITNoARMConfig(LLITConfig):
+    arm: bool = False
+    """no ARM: the ablation of the auxiliary reward"""
+    lam: float = 0.0
+    """no shaping"""
+
+
+@dataclass(frozen=True)
+class LLITHumanConfig(LLITConfig):
+    language_backend: Literal["local", "openai", "human"] = "human"
+    """hand-written content and tips (`language/human.json`, cw10 at the task level)"""
+
+
+@dataclass(frozen=True)
+class LLITNoLangConfig(LLITConfig):
+    query_language: bool = False
+    """the state-only query of L2M"""
 
 
 class LLIT(L2M):
     name = "llit"
     uses_language = True
-    defaults = L2M.defaults | {
-        "level": "task",
-        "language_backend": "local",
-        "query_language": True,
-        "alpha": 1.0,
-        "arm": True,
-        "lam": 0.1,
-        "arm_steps": 300,
-        "arm_batch": 128,
-        "arm_lr": 1e-3,
-        "arm_memory": 0,
-    }
+    Config = LLITConfig
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.arm = AuxiliaryRewardModel() if self.extra["arm"] else None
+    def build(self):
+        super().build()
+        self.arm = AuxiliaryRewardModel() if self.cfg.arm else None
         self.arm_report: list[dict] = []
         self.seen: list[int] = []
         self.arm_mem: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # task -> (states (n, S), rtg (n,))
 
     def query_dim(self) -> int:
-        return self.model_cfg.n_embd + (384 if self.extra["query_language"] else 0)
+        return self.model_cfg.n_embd + (384 if self.cfg.query_language else 0)
 
     # -- language -------------------------------------------------------------------------------
     def begin_sequence(self, datas):
@@ -74,8 +108,8 @@ class LLIT(L2M):
         # held-out episodes of tasks already seen, never to train ahead of time
         self.cards = [d.card for d in self.sequence_datas]
         self.task_ids = [c.id for c in self.cards]
-        level, S = self.extra["level"], self.dims.obs_dim
-        self.language = [task_language(c.id, level, self.extra["language_backend"]) for c in self.cards]
+        level, S = self.cfg.level, self.dims.obs_dim
+        self.language = [task_language(c.id, level, self.cfg.language_backend) for c in self.cards]
         self.content_emb = torch.from_numpy(embed([lang.content for lang in self.language]))  # (T, 384), unit norm
         self.dim_text = torch.zeros(len(self.cards), S, 384)
         self.dim_mask = torch.zeros(len(self.cards), S)
@@ -88,9 +122,9 @@ class LLIT(L2M):
 
     def query(self, tokens, mask, task_index):
         q = F.normalize(state_query(tokens, mask).detach(), dim=-1)
-        if not self.extra["query_language"]:
+        if not self.cfg.query_language:
             return q
-        return torch.cat([q, self.extra["alpha"] * self.content_emb[task_index]], dim=-1)
+        return torch.cat([q, self.cfg.alpha * self.content_emb[task_index]], dim=-1)
 
     def train_task_index(self, batch):
         return torch.full((batch.states.shape[0],), self.current, dtype=torch.long)
@@ -115,18 +149,18 @@ class LLIT(L2M):
 
     def _train_arm(self, data) -> None:
         train, _ = self._split(data)
-        opt = torch.optim.AdamW(self.arm.parameters(), lr=self.extra["arm_lr"], weight_decay=1e-4)
+        opt = torch.optim.AdamW(self.arm.parameters(), lr=self.cfg.arm_lr, weight_decay=1e-4)
         k = self.current
         rng = np.random.default_rng([self.seed, 2, self.task])
         old_tasks = [j for j in sorted(self.arm_mem) if j != k]
-        batch = int(self.extra["arm_batch"])
+        batch = self.cfg.arm_batch
         n_old = batch // 2 if old_tasks else 0
         if n_old:  # every earlier task holds the same number of states, so a uniform row is a uniform task
             mem_states = torch.cat([self.arm_mem[j][0] for j in old_tasks])
             mem_rtg = torch.cat([self.arm_mem[j][1] for j in old_tasks])
             mem_task = torch.cat([torch.full((len(self.arm_mem[j][1]),), j) for j in old_tasks])
         self.arm.train()
-        for _ in range(int(self.extra["arm_steps"])):
+        for _ in range(self.cfg.arm_steps):
             rows = rng.choice(train, size=batch - n_old)
             loss = F.mse_loss(self._phi(self._states(data, rows), k), torch.from_numpy(data.rtg[rows]))
             if n_old:
@@ -137,8 +171,8 @@ class LLIT(L2M):
             loss.backward()
             opt.step()
         self.arm.eval()
-        if self.extra["arm_memory"] > 0:
-            keep = rng.choice(train, size=min(len(train), int(self.extra["arm_memory"])), replace=False)
+        if self.cfg.arm_memory > 0:
+            keep = rng.choice(train, size=min(len(train), self.cfg.arm_memory), replace=False)
             self.arm_mem[k] = (self._states(data, keep), torch.from_numpy(data.rtg[keep].astype(np.float32)))
 
     @torch.no_grad()
@@ -150,11 +184,11 @@ class LLIT(L2M):
 
     def _shaped(self, data):
         """The task's data with returns-to-go shaped by Φ = R_a (potential-based, γ = 1)."""
-        if self.arm is None or self.extra["lam"] == 0:
+        if self.arm is None or self.cfg.lam == 0:
             return data
         phi = self._potential(data, self.task_ids.index(data.card.id))
         last = data.starts + data.lengths - 1  # (E,) last stored step of each episode
-        rtg = data.rtg + self.extra["lam"] * (phi[last][data.episode_of] - phi)
+        rtg = data.rtg + self.cfg.lam * (phi[last][data.episode_of] - phi)
         return dataclasses.replace(data, rtg=rtg.astype(np.float32))
 
     @torch.no_grad()
@@ -168,9 +202,9 @@ class LLIT(L2M):
         return out
 
     def eval_shaping(self):
-        if self.arm is None or self.extra["lam"] == 0:
+        if self.arm is None or self.cfg.lam == 0:
             return None
-        lam = self.extra["lam"]
+        lam = self.cfg.lam
         return lambda s_t, s_t1, k: lam * (self._phi(s_t1, k) - self._phi(s_t, k))
 
     # -- the protocol's calls -------------------------------------------------------------------
@@ -221,8 +255,8 @@ class LLIT(L2M):
 
     def config(self):
         lang = {
-            "level": self.extra["level"],
-            "query_language": self.extra["query_language"],
+            "level": self.cfg.level,
+            "query_language": self.cfg.query_language,
             "tasks": {
                 lang.task: {"content": lang.content, "tips": lang.tips, "provenance": lang.provenance, "grounding": list(g.texts)}
                 for lang, g in zip(self.language, self.groundings)
@@ -235,18 +269,18 @@ class LLITNoARM(LLIT):
     """LLIT without the auxiliary reward model (λ = 0): language only in the pool's query."""
 
     name = "llit-no-arm"
-    defaults = LLIT.defaults | {"arm": False, "lam": 0.0}
+    Config = LLITNoARMConfig
 
 
 class LLITHuman(LLIT):
     """LLIT with hand-written content and tips (`language/human.json`, cw10 at the task level) instead of the LLM's."""
 
     name = "llit-human"
-    defaults = LLIT.defaults | {"language_backend": "human"}
+    Config = LLITHumanConfig
 
 
 class LLITNoLang(LLIT):
     """LLIT with the state-only query of L2M; the ARM (with its grounded tips) is kept."""
 
     name = "llit-no-lang"
-    defaults = LLIT.defaults | {"query_language": False}
+    Config = LLITNoLangConfig

@@ -21,8 +21,8 @@ class Multitask(Method):
     joint = True
     task_aware = True
 
-    def __init__(self, train, model, dims, norm, seed, n_tasks=1):
-        super().__init__(train, dataclasses.replace(model, n_tasks=max(1, n_tasks)), dims, norm, seed, n_tasks)
+    def model_config(self, ctx):
+        return dataclasses.replace(ctx.model, n_tasks=max(1, ctx.n_tasks))
 
     def begin_sequence(self, datas):
         unique = {d.dataset_id: d for d in datas}  # in sequence order: the evaluation's task index

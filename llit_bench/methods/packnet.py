@@ -10,18 +10,26 @@ first task only (Continual World). At evaluation, task i uses the entries owned 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from .base import Method
+from .config import MethodConfig
+
+
+@dataclass(frozen=True)
+class PackNetConfig(MethodConfig):
+    prune_at: float = 0.9
+    """share of a task's budget after which it prunes and retrains (Continual World: 90 % train, 10 % retrain)"""
 
 
 class PackNet(Method):
     name = "packnet"
     task_aware = True
-    defaults = {"prune_at": 0.9}
+    Config = PackNetConfig
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
+    def build(self):
         self.matrices = [p for p in self.model.parameters() if p.dim() >= 2]
         self.owner = [torch.zeros_like(p, dtype=torch.int16) for p in self.matrices]
         self.pruned_for = -1
@@ -49,7 +57,7 @@ class PackNet(Method):
         with torch.no_grad():  # AdamW's decoupled decay would move frozen entries: restore them
             for p, o, snap in zip(self.matrices, self.owner, self._snap):
                 p.copy_(torch.where(self._trainable(o), p, snap))
-        if self.pruned_for < self.task and self.steps_in_task + 1 >= int(self.extra["prune_at"] * self.task_steps):
+        if self.pruned_for < self.task and self.steps_in_task + 1 >= int(self.cfg.prune_at * self.task_steps):
             self.prune()
 
     @torch.no_grad()

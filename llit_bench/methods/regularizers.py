@@ -6,21 +6,42 @@ After each task the parameters θ* and an importance Ω are stored; later tasks 
 - `ewc` (Kirkpatrick et al. 2017): Ω = diagonal empirical Fisher, mean squared gradient of the
   action loss over 10 batches (as L2M's EWC for DT).
 - `mas` (Aljundi et al. 2018): Ω = mean |∂‖f(x)‖² / ∂θ| of the action outputs over 10 batches.
-Coefficients: EWC λ = 400 is L2M's value for a Decision Transformer. No DT precedent exists for
-L2 and MAS; we keep Continual World's ratios to EWC (L2 10×, MAS 1×): λ = 4000 and 400.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 
 from ..models.dt import dt_loss
 from .base import Method
+from .config import MethodConfig
+
+
+@dataclass(frozen=True)
+class L2Config(MethodConfig):
+    coef: float = 4000.0
+    """λ. No DT precedent exists for L2; Continual World's ratio to EWC (10×) applied to L2M's EWC λ = 400"""
+    importance_batches: int = 10
+    """batches the importance Ω is averaged over after each task (L2M's EWC for DT uses 10)"""
+
+
+@dataclass(frozen=True)
+class EWCConfig(L2Config):
+    coef: float = 400.0
+    """λ: L2M's value for a Decision Transformer (Schmied et al. 2023)"""
+
+
+@dataclass(frozen=True)
+class MASConfig(L2Config):
+    coef: float = 400.0
+    """λ. No DT precedent exists for MAS; Continual World's ratio to EWC (1×) applied to L2M's EWC λ = 400"""
 
 
 class L2(Method):
     name = "l2"
-    defaults = {"coef": 4000.0, "importance_batches": 10}
+    Config = L2Config
 
     def end_task(self, task, data):
         omega = self.importance()
@@ -35,7 +56,7 @@ class L2(Method):
         if getattr(self, "omega", None) is None:
             return torch.zeros(())
         total = sum((o * (p - a) ** 2).sum() for p, a, o in zip(self.trainable_parameters(), self.anchor, self.omega))
-        return self.extra["coef"] * total
+        return self.cfg.coef * total
 
     def extra_state(self):
         return {"anchor": getattr(self, "anchor", None), "omega": getattr(self, "omega", None)}
@@ -48,7 +69,7 @@ class L2(Method):
         params = self.trainable_parameters()
         total = [torch.zeros_like(p) for p in params]
         self.model.eval()  # no dropout noise in the importance
-        n = self.extra["importance_batches"]
+        n = self.cfg.importance_batches
         for _ in range(n):
             batch = self.sample()
             self.model.zero_grad(set_to_none=True)
@@ -62,7 +83,7 @@ class L2(Method):
 
 class EWC(L2):
     name = "ewc"
-    defaults = {"coef": 400.0, "importance_batches": 10}
+    Config = EWCConfig
 
     def importance(self):
         return self._accumulate(dt_loss, lambda g: g**2)  # diagonal empirical Fisher
@@ -70,7 +91,7 @@ class EWC(L2):
 
 class MAS(L2):
     name = "mas"
-    defaults = {"coef": 400.0, "importance_batches": 10}
+    Config = MASConfig
 
     def importance(self):
         def output_norm(pred, batch):

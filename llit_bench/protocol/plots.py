@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .result import Result
 
-def plot_success(result: dict, path: Path) -> None:
+
+def plot_success(result: Result, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sm = result["success_matrix"]
-    steps, tasks, success = sm["steps"], sm["tasks"], sm["success"]
-    delta = result["protocol"]["spec"]["steps_per_task"]
+    sm = result.success_matrix
+    steps, tasks, success = sm.steps, sm.tasks, sm.success
+    delta = result.protocol.spec["steps_per_task"]
     n = len(tasks)
     fig, axes = plt.subplots(n, 1, figsize=(8, 0.9 * n + 1), sharex=True, squeeze=False)
     for i, ax in enumerate(axes[:, 0]):
@@ -23,9 +25,9 @@ def plot_success(result: dict, path: Path) -> None:
         ax.set_ylabel(tasks[i].split("/")[-1], rotation=0, ha="right", fontsize=7)
         ax.tick_params(labelsize=7)
     axes[-1, 0].set_xlabel("gradient steps")
-    m = result["metrics"]
+    m = result.metrics
     fig.suptitle(
-        f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']}), seed {result['seed']}: P {m['P']:.2f} F {m['F']:.2f} G {m['G']:.2f}",
+        f"{result.method.name} on {result.sequence.name} ({result.protocol.id}), seed {result.seed}: P {m['P']:.2f} F {m['F']:.2f} G {m['G']:.2f}",
         fontsize=9,
     )
     fig.tight_layout()
@@ -33,7 +35,7 @@ def plot_success(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_pool(result: dict, path: Path) -> None:
+def plot_pool(result: Result, path: Path) -> None:
     """Key selection per task, modulation similarity between tasks, and (LLIT) its relation to
     the similarity of the tasks' content embeddings (the claim that related tasks share more)."""
     import matplotlib
@@ -42,7 +44,7 @@ def plot_pool(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    pu = result["method"]["diagnostics"]["pool_usage"]
+    pu = result.method.diagnostics["pool_usage"]
     names = [t.split("/")[-1] for t in pu["tasks"]]
     sel, mod = np.asarray(pu["selection"]), np.asarray(pu["modulation_similarity"])
     content = np.asarray(pu["content_similarity"]) if "content_similarity" in pu else None
@@ -60,7 +62,7 @@ def plot_pool(result: dict, path: Path) -> None:
         r = np.corrcoef(x, y)[0, 1] if len(x) > 1 and x.std() > 0 and y.std() > 0 else float("nan")
         axes[2].scatter(x, y, s=12)
         axes[2].set(title=f"task pairs (Pearson r = {r:.2f})", xlabel="content-embedding cosine", ylabel="modulation cosine")
-    fig.suptitle(f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']}, seed {result['seed']})")
+    fig.suptitle(f"{result.method.name} on {result.sequence.name} ({result.protocol.id}, seed {result.seed})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

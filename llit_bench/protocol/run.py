@@ -1,11 +1,14 @@
-"""`llit-bench run`: one method, one sequence, one protocol, one seed, checkpointed and resumable."""
+"""`llit-bench run`: one method, one sequence, one protocol, one seed, checkpointed and resumable.
+
+Four steps, each a function: `prepare` (datasets, dims, the method and its context),
+`train_and_evaluate` (the sequence loop, checkpointing at every evaluation), `make_result` and
+`write_outputs`. `run` calls them in order.
+"""
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,27 +18,19 @@ import torch
 from tqdm import tqdm
 
 from .. import __version__
-from ..data.loading import TaskData, load_task_data, locate_dataset
+from ..data.loading import DatasetLoader, TaskData
 from ..data.windows import SequenceDims, StateNormalizer
-from ..errors import LlitError
+from ..errors import Interrupted, LlitError
 from ..eval import EnvPool, evaluate, evaluation_episodes
-from ..manifest import manifest_hashes
-from ..methods import TrainConfig, method_class
+from ..eval.episodes import EvalEpisode
+from ..methods import Method, MethodConfig, RunContext, TrainConfig, method_class, method_config
 from ..models.dt import DTConfig
-from ..provenance import (
-    RUN_PACKAGES,
-    atomic_torch_save,
-    atomic_write_text,
-    command_line,
-    git_revision,
-    hardware,
-    package_versions,
-)
-from ..tasks import TaskCard, get_sequence, get_task
+from ..provenance import RUN_PACKAGES, atomic_torch_save, command_line, git_revision, hardware, package_versions
+from ..store import manifest_entries, manifest_path
+from ..tasks import get_sequence, get_task
 from .metrics import compute_metrics
-from .spec import load_protocol
-
-RESULT_SCHEMA_VERSION = 1
+from .result import RESULT_SCHEMA_VERSION, MethodRecord, ProtocolRecord, Result, SequenceRecord, SuccessMatrix
+from .spec import Protocol, load_protocol
 
 
 @dataclass
@@ -55,7 +50,7 @@ class RunConfig:
     root: str | None = None
     """Minari datasets root"""
     manifest_dir: str = "datasets"
-    """where the dataset manifests are (hashes are checked against them)"""
+    """where the dataset manifests are (each sequence is checked against its own, `store.manifest_path`)"""
     allow_dataset_mismatch: bool = False
     """use datasets whose sha256 differs from the manifest (recorded in the result)"""
     eval_workers: int = 2
@@ -65,7 +60,7 @@ class RunConfig:
     progress: bool = True
     """show a progress bar"""
     extra: dict[str, Any] = field(default_factory=dict)
-    """method coefficients to override (e.g. {"coef": 100})"""
+    """method coefficients to override (e.g. {"coef": 100}); checked against the method's config"""
     max_steps: int | None = None
     """stop after this many gradient steps (for tests of resuming); the run stays resumable"""
 
@@ -73,197 +68,311 @@ class RunConfig:
         return Path(self.out) / self.sequence / self.protocol / self.method / f"seed{self.seed}"
 
 
-def _load_checkpoint(path: Path) -> dict:
-    try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises many kinds on a damaged file
-        raise LlitError(f"corrupt checkpoint {path} ({e.__class__.__name__}); delete it or rerun with --no-resume") from None
+@dataclass
+class Stopped:
+    """A run stopped by `max_steps` before the end of the sequence; the same command resumes it."""
+
+    stopped_at: int
+    checkpoint: Path
 
 
-def dataset_loader(cfg: RunConfig, hashes: dict[str, str]) -> Callable[[TaskCard, str], TaskData]:
-    """`load(card, quality)`: a dataset from the run's root, read once, its sha256 checked against
-    the manifests' `hashes` unless the run allows a mismatch."""
-    loaded: dict[str, TaskData] = {}
+@dataclass
+class PreparedRun:
+    """Everything a run needs before its first gradient step."""
 
-    def load(card: TaskCard, quality: str) -> TaskData:
-        did = locate_dataset(card, quality, cfg.root)
-        if did not in loaded:
-            expected = None if cfg.allow_dataset_mismatch else hashes.get(did)
-            loaded[did] = load_task_data(card, did, cfg.root, expected_sha256=expected)
-        return loaded[did]
+    cfg: RunConfig
+    proto: Protocol
+    tasks: list[str]
+    datas: list[TaskData]
+    dims: SequenceDims
+    norm: StateNormalizer
+    method: Method
+    config: MethodConfig
+    """the method's resolved config (what the result records and the checkpoint must match)"""
+    episodes: list[EvalEpisode]
+    eval_tasks: list[str]
+    """each task once, in first-occurrence order (cw20 repeats tasks)"""
+    position_of: list[int]
+    """sequence position -> index in eval_tasks"""
+    manifest_hashes: dict[str, str]
+    """dataset id -> sha256 in the sequence's manifest (empty when a mismatch is allowed and it has none)"""
+    timing: dict[str, float]
 
-    return load
+    @property
+    def run_dir(self) -> Path:
+        return self.cfg.run_dir()
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.run_dir / "checkpoint.pt"
 
 
-def run(cfg: RunConfig) -> dict[str, Any]:
-    """Train `cfg.method` through the sequence under the protocol; returns the result dict."""
-    t_start = time.perf_counter()
-    git_revision()  # the code this process was loaded from, before the checkout can move on
-    cls = method_class(cfg.method)
-    tasks = list(get_sequence(cfg.sequence))
+@dataclass
+class Progress:
+    """Where the loop is, and what it has measured; saved in every checkpoint."""
+
+    task: int = 0
+    step: int = 0
+    success: list[list[float]] = field(default_factory=list)
+    returns: list[list[float]] = field(default_factory=list)
+    steps: list[int] = field(default_factory=list)
+    sps: list[dict[str, float]] = field(default_factory=list)
+    train_seconds: float = 0.0
+    eval_seconds: float = 0.0
+    task_setup_seconds: float = 0.0
+
+
+def check_config(cfg: RunConfig) -> MethodConfig:
+    """Everything about a run that can be checked without loading data; the method's config with the
+    overrides applied. A typo in `--set` is refused here, before any work."""
+    if cfg.seed < 0:
+        raise LlitError(f"--seed must be 0 or more, got {cfg.seed}")
+    if cfg.eval_workers < 1:
+        raise LlitError(f"--eval-workers must be at least 1, got {cfg.eval_workers}")
+    get_sequence(cfg.sequence)
+    load_protocol(cfg.protocol, cfg.sequence)
+    return method_config(cfg.method, cfg.extra)
+
+
+def prepare(cfg: RunConfig) -> PreparedRun:
+    """Load and check every dataset once, build the method with its context, set up the sequence."""
+    config = check_config(cfg)
     proto = load_protocol(cfg.protocol, cfg.sequence)
+    tasks = list(get_sequence(cfg.sequence))
     cards = [get_task(t) for t in tasks]
-    delta, n_tasks = proto.steps_per_task, len(tasks)
-    run_dir = cfg.run_dir()
-    result_path, ckpt_path = run_dir / "result.json", run_dir / "checkpoint.pt"
+    timing = {}
 
-    # data: every dataset once, checked against the manifests
     t0 = time.perf_counter()
-    hashes = manifest_hashes(cfg.manifest_dir)
-    load_dataset = dataset_loader(cfg, hashes)
-    datas = [load_dataset(card, proto.quality) for card in cards]
-    by_id = {d.dataset_id: d for d in datas}
-    load_seconds = time.perf_counter() - t0
+    loader = DatasetLoader(cfg.root, cfg.manifest_dir, cfg.allow_dataset_mismatch)
+    datas = [loader(card, proto.quality, cfg.sequence) for card in cards]
+    timing["load_seconds"] = time.perf_counter() - t0
 
     dims = SequenceDims.of(cards)
     norm = StateNormalizer.for_sequence(datas, dims.obs_dim, proto.state_statistics)  # per domain, frozen
-    model_cfg = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
-    method = cls(TrainConfig(batch_size=proto.batch_size, extra=dict(cfg.extra)), model_cfg, dims, norm, cfg.seed, n_tasks=n_tasks)
-    method.load_dataset = load_dataset  # data outside the sequence (l2m's pre-training set), same checks
-    method.sequence_name, method.cache_dir, method.progress = cfg.sequence, str(Path(cfg.out) / ".cache"), cfg.progress
+    ctx = RunContext(
+        train=TrainConfig(batch_size=proto.batch_size),
+        model=DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep),
+        dims=dims,
+        norm=norm,
+        seed=cfg.seed,
+        sequence=cfg.sequence,
+        n_tasks=len(tasks),
+        datasets=loader,
+        cache_dir=Path(cfg.out) / ".cache",
+        progress=cfg.progress,
+    )
+    method = method_class(cfg.method)(config, ctx)
     t0 = time.perf_counter()
     method.begin_sequence(datas)
-    sequence_setup_seconds = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
+    timing["sequence_setup_seconds"] = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
 
-    eval_tasks = list(dict.fromkeys(tasks))  # cw20 repeats tasks: evaluate each once, map back to positions
-    position_of = [eval_tasks.index(t) for t in tasks]
-    episodes = evaluation_episodes(eval_tasks, proto.eval_episodes, proto.eval_seed, proto.horizon)
+    eval_tasks = list(dict.fromkeys(tasks))
+    return PreparedRun(
+        cfg=cfg,
+        proto=proto,
+        tasks=tasks,
+        datas=datas,
+        dims=dims,
+        norm=norm,
+        method=method,
+        config=method.cfg,
+        episodes=evaluation_episodes(eval_tasks, proto.eval_episodes, proto.eval_seed, proto.horizon),
+        eval_tasks=eval_tasks,
+        position_of=[eval_tasks.index(t) for t in tasks],
+        manifest_hashes=_manifest_hashes(cfg),
+        timing=timing,
+    )
 
-    state = {"task": 0, "step": 0, "success": [], "returns": [], "steps": [], "sps": [], "train_seconds": 0.0, "eval_seconds": 0.0}
-    if cfg.resume and ckpt_path.exists():
-        ckpt = _load_checkpoint(ckpt_path)
-        if ckpt.get("config") != _identity(cfg, proto):
-            raise LlitError(f"checkpoint {ckpt_path} belongs to a different run configuration; delete it or rerun with --no-resume")
-        state = ckpt["progress"]
-        t = state["task"]
-        method.load_state_dict(ckpt["method"], datas[t] if t < n_tasks else None, delta)
-        if hasattr(method, "attach_datasets"):
-            method.attach_datasets(by_id)
-        if cfg.progress:
-            print(f"resuming {run_dir} at task {t}, step {state['step']}", file=sys.stderr)
-    run_dir.mkdir(parents=True, exist_ok=True)
 
-    pool = EnvPool(episodes, workers=cfg.eval_workers)
-    total = n_tasks * delta
-    done_steps = state["task"] * delta + state["step"]
-    bar = tqdm(total=total, initial=done_steps, unit="step", desc=f"{cfg.method} {cfg.sequence}", disable=not cfg.progress, file=sys.stderr)
-    stopped_early = False
+def _manifest_hashes(cfg: RunConfig) -> dict[str, str]:
     try:
-        for t in range(state["task"], n_tasks):
-            if state["step"] == 0:
+        return {k: e["sha256"] for k, e in manifest_entries(manifest_path(cfg.sequence, cfg.manifest_dir)).items()}
+    except LlitError:
+        if cfg.allow_dataset_mismatch:
+            return {}
+        raise
+
+
+# -- checkpoints ----------------------------------------------------------------------------------
+def checkpoint_identity(run: PreparedRun) -> dict[str, Any]:
+    """What must match for a checkpoint to be resumed: the resolved method config too, so a checkpoint
+    written before a default changed is refused rather than finished under the new one."""
+    return {
+        "method": run.cfg.method,
+        "sequence": run.cfg.sequence,
+        "protocol": [run.proto.id, run.proto.version],
+        "seed": run.cfg.seed,
+        "config": run.config.to_dict(),
+    }
+
+
+def save_checkpoint(run: PreparedRun, progress: Progress) -> None:
+    atomic_torch_save(
+        run.checkpoint_path, {"config": checkpoint_identity(run), "progress": asdict(progress), "method": run.method.state_dict()}
+    )
+
+
+def load_checkpoint(run: PreparedRun) -> Progress | None:
+    """The saved progress (the method restored in place), or None when there is no checkpoint to resume."""
+    path = run.checkpoint_path
+    if not (run.cfg.resume and path.exists()):
+        return None
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises many kinds on a damaged file
+        raise LlitError(f"corrupt checkpoint {path} ({e.__class__.__name__}); delete it or rerun with --no-resume") from None
+    if not isinstance(ckpt, dict) or ckpt.get("config") != checkpoint_identity(run):
+        raise LlitError(f"checkpoint {path} belongs to a different run configuration; delete it or rerun with --no-resume")
+    if "method" not in ckpt or "progress" not in ckpt:
+        raise LlitError(f"checkpoint {path} lacks the method's state; delete it or rerun with --no-resume")
+    progress = Progress(**ckpt["progress"])
+    t, delta = progress.task, run.proto.steps_per_task
+    try:
+        run.method.load_state_dict(ckpt["method"], run.datas[t] if t < len(run.tasks) else None, delta)
+    except (KeyError, TypeError, RuntimeError) as e:
+        raise LlitError(
+            f"checkpoint {path}: the method's state does not fit ({e.__class__.__name__}); delete it or rerun with --no-resume"
+        ) from None
+    return progress
+
+
+# -- the sequence loop ----------------------------------------------------------------------------
+def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopped:
+    """Train every task for δ steps, evaluating every task every E steps and checkpointing after each
+    evaluation; returns the finished progress, or Stopped at `max_steps`. Ctrl-C keeps the last checkpoint."""
+    cfg, proto, method = run.cfg, run.proto, run.method
+    delta, n_tasks = proto.steps_per_task, len(run.tasks)
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    pool = EnvPool(run.episodes, workers=cfg.eval_workers)
+    done_steps = progress.task * delta + progress.step
+    bar = tqdm(
+        total=n_tasks * delta,
+        initial=done_steps,
+        unit="step",
+        desc=f"{cfg.method} {cfg.sequence}",
+        disable=not cfg.progress,
+        file=sys.stderr,
+    )
+    try:
+        for t in range(progress.task, n_tasks):
+            if progress.step == 0:
                 t0 = time.perf_counter()
-                method.begin_task(t, datas[t], delta)
-                state["task_setup_seconds"] = state.get("task_setup_seconds", 0.0) + time.perf_counter() - t0  # LLIT: ARM training
+                method.begin_task(t, run.datas[t], delta)
+                progress.task_setup_seconds += time.perf_counter() - t0  # LLIT: ARM training
             t_seg, seg_steps = time.perf_counter(), 0
-            for step in range(state["step"], delta):
+            for step in range(progress.step, delta):
                 if cfg.max_steps is not None and done_steps >= cfg.max_steps:
-                    stopped_early = True
-                    break
+                    return Stopped(done_steps, run.checkpoint_path)
                 loss = method.train_step()
                 seg_steps += 1
                 done_steps += 1
                 bar.update(1)
-                if (step + 1) % proto.eval_every == 0:
-                    seg = time.perf_counter() - t_seg
-                    state["train_seconds"] += seg
-                    state["sps"].append({"step": done_steps, "steps_per_s": round(seg_steps / seg, 2)})
-                    res = evaluate(pool, method.act, dims, norm, proto.context, proto.target_return, len(eval_tasks), method.eval_shaping())
-                    state["eval_seconds"] += res.seconds
-                    state["success"].append([float(res.success[p]) for p in position_of])
-                    state["returns"].append([float(res.returns[p]) for p in position_of])
-                    state["steps"].append(done_steps)
-                    bar.set_postfix(loss=f"{float(loss):.3f}", sps=f"{seg_steps / seg:.1f}", cur=f"{res.success[position_of[t]]:.2f}")
-                    state["task"], state["step"] = t, step + 1
-                    if step + 1 == delta:
-                        method.end_task(t, datas[t])
-                        state["task"], state["step"] = t + 1, 0
-                    atomic_torch_save(ckpt_path, {"config": _identity(cfg, proto), "progress": state, "method": method.state_dict()})
-                    t_seg, seg_steps = time.perf_counter(), 0
-            if stopped_early:
-                break
+                if (step + 1) % proto.eval_every:
+                    continue
+                seg = time.perf_counter() - t_seg
+                progress.train_seconds += seg
+                progress.sps.append({"step": done_steps, "steps_per_s": round(seg_steps / seg, 2)})
+                res = evaluate(
+                    pool, method.act, run.dims, run.norm, proto.context, proto.target_return, len(run.eval_tasks), method.eval_shaping()
+                )
+                progress.eval_seconds += res.seconds
+                progress.success.append([float(res.success[p]) for p in run.position_of])
+                progress.returns.append([float(res.returns[p]) for p in run.position_of])
+                progress.steps.append(done_steps)
+                bar.set_postfix(loss=f"{float(loss):.3f}", sps=f"{seg_steps / seg:.1f}", cur=f"{res.success[run.position_of[t]]:.2f}")
+                progress.task, progress.step = t, step + 1
+                if step + 1 == delta:
+                    method.end_task(t, run.datas[t])
+                    progress.task, progress.step = t + 1, 0
+                save_checkpoint(run, progress)
+                t_seg, seg_steps = time.perf_counter(), 0
     except KeyboardInterrupt:
-        raise LlitError(f"interrupted; the last checkpoint is {ckpt_path}; rerun the same command to resume") from None
+        raise Interrupted(f"interrupted; the last checkpoint is {run.checkpoint_path}; rerun the same command to resume") from None
     finally:
         bar.close()
         pool.close()
-    if stopped_early:
-        return {"stopped_at": done_steps, "checkpoint": str(ckpt_path)}
+    return progress
 
-    success = np.asarray(state["success"])
-    metrics = compute_metrics(success, np.asarray(state["steps"]), delta, proto.threshold, proto.consecutive)
-    result = {
-        "schema_version": RESULT_SCHEMA_VERSION,
-        "method": {
-            "name": cfg.method,
-            "config": method.config(),
-            "task_aware": cls.task_aware,
-            "joint": cls.joint,
-            "uses_language": cls.uses_language,
-            "diagnostics": method.diagnostics(),
-        },
-        "protocol": {"id": proto.id, "version": proto.version, "spec": proto.to_dict()},
-        "sequence": {"name": cfg.sequence, "tasks": tasks},
-        "datasets": [
-            {"task": d.card.id, "id": d.dataset_id, "sha256": d.sha256, "in_manifest": hashes.get(d.dataset_id) == d.sha256} for d in datas
+
+# -- the result -----------------------------------------------------------------------------------
+def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Result:
+    cfg, proto, method = run.cfg, run.proto, run.method
+    cls = type(method)
+    metrics = compute_metrics(
+        np.asarray(progress.success), np.asarray(progress.steps), proto.steps_per_task, proto.threshold, proto.consecutive
+    )
+    in_manifest = run.manifest_hashes
+    result = Result(
+        schema_version=RESULT_SCHEMA_VERSION,
+        method=MethodRecord(cfg.method, method.config(), cls.task_aware, cls.joint, cls.uses_language, method.diagnostics()),
+        protocol=ProtocolRecord(proto.id, proto.version, proto.to_dict()),
+        sequence=SequenceRecord(cfg.sequence, run.tasks),
+        datasets=[
+            {"task": d.card.id, "id": d.dataset_id, "sha256": d.sha256, "in_manifest": in_manifest.get(d.dataset_id) == d.sha256}
+            for d in run.datas
         ],
-        "state_normalisation": norm.describe(),
-        "seed": cfg.seed,
-        "success_matrix": {"steps": state["steps"], "tasks": tasks, "success": state["success"]},
-        "returns_matrix": state["returns"],
-        "metrics": metrics,
-        "timing": {
-            "load_seconds": round(load_seconds, 2),
-            "train_seconds": round(state["train_seconds"], 2),
-            "eval_seconds": round(state["eval_seconds"], 2),
-            "setup_seconds": round(sequence_setup_seconds + state.get("task_setup_seconds", 0.0), 2),
-            "wall_seconds_this_process": round(time.perf_counter() - t_start, 2),
-            "train_steps_per_s": state["sps"],
+        state_normalisation=run.norm.describe(),
+        seed=cfg.seed,
+        success_matrix=SuccessMatrix(progress.steps, run.tasks, progress.success),
+        returns_matrix=progress.returns,
+        metrics=metrics,
+        timing={
+            "load_seconds": round(run.timing["load_seconds"], 2),
+            "train_seconds": round(progress.train_seconds, 2),
+            "eval_seconds": round(progress.eval_seconds, 2),
+            "setup_seconds": round(run.timing["sequence_setup_seconds"] + progress.task_setup_seconds, 2),
+            "wall_seconds_this_process": round(wall_seconds, 2),
+            "train_steps_per_s": progress.sps,
         },
-        "package_versions": package_versions(RUN_PACKAGES),
-        "llit_bench_version": __version__,
-        "git_revision": git_revision(),
-        "hardware": hardware(),
-        "command": command_line(),
-        "run_config": {k: v for k, v in asdict(cfg).items() if k not in ("progress",)},
-    }
-    atomic_write_text(result_path, json.dumps(result, indent=1) + "\n")
-    atomic_torch_save(run_dir / "model.pt", method.model.state_dict())
+        package_versions=package_versions(RUN_PACKAGES),
+        llit_bench_version=__version__,
+        git_revision=git_revision(),
+        hardware=hardware(),
+        command=command_line(),
+        run_config={k: v for k, v in asdict(cfg).items() if k != "progress"},
+    )
+    return Result.from_json(result.to_json())  # JSON types throughout (tuples become lists), as the file holds
+
+
+def write_outputs(run: PreparedRun, result: Result) -> Path:
+    """result.json, the final model, and the plots where matplotlib is installed; returns the result's path."""
+    path = run.run_dir / "result.json"
+    result.write(path)
+    atomic_torch_save(run.run_dir / "model.pt", run.method.model.state_dict())
     try:
-        from .plots import plot_success
+        from .plots import plot_pool, plot_success
 
-        plot_success(result, run_dir / "success.png")
-        if "pool_usage" in result["method"]["diagnostics"]:
-            from .plots import plot_pool
-
-            plot_pool(result, run_dir / "pool.png")
+        plot_success(result, run.run_dir / "success.png")
+        if result.method.diagnostics and "pool_usage" in result.method.diagnostics:
+            plot_pool(result, run.run_dir / "pool.png")
     except ImportError:
         pass
+    return path
+
+
+def run(cfg: RunConfig) -> Result | Stopped:
+    """Train `cfg.method` through the sequence under the protocol; writes and returns the result."""
+    t_start = time.perf_counter()
+    git_revision()  # the code this process was loaded from, before the checkout can move on
+    prepared = prepare(cfg)
+    progress = load_checkpoint(prepared)
+    if progress is not None and cfg.progress:
+        print(f"resuming {prepared.run_dir} at task {progress.task}, step {progress.step}", file=sys.stderr)
+    finished = train_and_evaluate(prepared, progress or Progress())
+    if isinstance(finished, Stopped):
+        return finished
+    result = make_result(prepared, finished, time.perf_counter() - t_start)
+    write_outputs(prepared, result)
     return result
 
 
-def _identity(cfg: RunConfig, proto) -> dict:
-    """What must match for a checkpoint to be resumed: the method's defaults too, so a checkpoint
-    written before a default changed is refused rather than finished under the new one."""
-    return {
-        "method": cfg.method,
-        "sequence": cfg.sequence,
-        "protocol": [proto.id, proto.version],
-        "seed": cfg.seed,
-        "extra": cfg.extra,
-        "defaults": method_class(cfg.method).defaults,
-    }
-
-
-def summary_table(result: dict) -> str:
-    m = result["metrics"]
-    lines = [
-        f"{result['method']['name']} on {result['sequence']['name']} ({result['protocol']['id']} v{result['protocol']['version']}, seed {result['seed']})"
-    ]
+def summary_table(result: Result) -> str:
+    m = result.metrics
+    lines = [f"{result.method.name} on {result.sequence.name} ({result.protocol.id} v{result.protocol.version}, seed {result.seed})"]
     lines.append(f"  P {m['P']:.3f}   F {m['F']:.3f}   G {m['G']:.3f}")
-    final = result["success_matrix"]["success"][-1]
-    for task, s in zip(result["sequence"]["tasks"], final):
+    for task, s in zip(result.sequence.tasks, result.success_matrix.success[-1]):
         lines.append(f"  {task:40s} final success {s:.2f}")
-    tm = result["timing"]
+    tm = result.timing or {}
     lines.append(
         f"  train {tm['train_seconds']:.0f} s, eval {tm['eval_seconds']:.0f} s, setup {tm.get('setup_seconds', 0):.0f} s, load {tm['load_seconds']:.1f} s"
     )

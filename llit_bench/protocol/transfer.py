@@ -14,57 +14,36 @@ training has no per-task window, so it has no FT.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from ..errors import LlitError
 from .metrics import forward_transfer, task_auc
+from .result import Result
 
 ReferenceKey = tuple[str, int, str]  # (protocol id, protocol version, task id)
 
 
-def reference_auc(result: dict) -> tuple[ReferenceKey, float]:
+def reference_auc(result: Result) -> tuple[ReferenceKey, float]:
     """The key and AUC of one single-task result; refuses anything else."""
-    tasks = result["sequence"]["tasks"]
-    if len(tasks) != 1 or result["method"].get("joint"):
-        raise LlitError(f"a forward-transfer reference is a single-task run; this one is {result['sequence']['name']} ({len(tasks)} tasks)")
-    delta = result["protocol"]["spec"]["steps_per_task"]
-    steps = np.asarray(result["success_matrix"]["steps"])
+    tasks = result.sequence.tasks
+    if len(tasks) != 1 or result.method.joint:
+        raise LlitError(f"a forward-transfer reference is a single-task run; this one is {result.sequence.name} ({len(tasks)} tasks)")
+    delta = result.protocol.spec["steps_per_task"]
+    steps = np.asarray(result.success_matrix.steps)
     if not ((steps > 0) & (steps <= delta)).any():
-        raise LlitError(f"reference {result['sequence']['name']} has no evaluation in (0, {delta}]")
-    auc = task_auc(np.asarray(result["success_matrix"]["success"], dtype=float), steps, 0, delta)
-    return (result["protocol"]["id"], int(result["protocol"]["version"]), tasks[0]), auc
+        raise LlitError(f"reference {result.sequence.name} has no evaluation in (0, {delta}]")
+    auc = task_auc(np.asarray(result.success_matrix.success, dtype=float), steps, 0, delta)
+    return (result.protocol.id, int(result.protocol.version), tasks[0]), auc
 
 
-def load_references(directory: str | Path, manifest_dir: str | Path = "datasets") -> dict[ReferenceKey, float]:
-    """AUC per (protocol, version, task) from every valid `*.json` result under `directory` (mean over seeds)."""
-    from ..leaderboard.validate import read_json, result_problems
-
-    aucs: dict[ReferenceKey, list[float]] = {}
-    for path in sorted(Path(directory).glob("**/*.json")):
-        result = read_json(path)
-        problems = result_problems(result, manifest_dir)
-        if problems:
-            raise LlitError(f"{path}: {problems[0]} (a forward-transfer reference must validate)")
-        try:
-            key, auc = reference_auc(result)
-        except LlitError as e:
-            raise LlitError(f"{path}: {e}") from None
-        aucs.setdefault(key, []).append(auc)
-    return {k: float(np.mean(v)) for k, v in aucs.items()}
-
-
-def forward_transfer_of(result: dict, references: dict[ReferenceKey, float]) -> float | None:
+def forward_transfer_of(result: Result, references: dict[ReferenceKey, float]) -> float | None:
     """FT of one run, or None where it is undefined (joint training, or a task without a reference)."""
-    if result["method"].get("joint"):
+    if result.method.joint:
         return None
-    proto = (result["protocol"]["id"], int(result["protocol"]["version"]))
+    proto = (result.protocol.id, int(result.protocol.version))
     try:
-        ref = np.array([references[(*proto, t)] for t in result["sequence"]["tasks"]])
+        ref = np.array([references[(*proto, t)] for t in result.sequence.tasks])
     except KeyError:
         return None
-    sm = result["success_matrix"]
-    return forward_transfer(
-        np.asarray(sm["success"], dtype=float), np.asarray(sm["steps"]), result["protocol"]["spec"]["steps_per_task"], ref
-    )
+    sm = result.success_matrix
+    return forward_transfer(np.asarray(sm.success, dtype=float), np.asarray(sm.steps), result.protocol.spec["steps_per_task"], ref)

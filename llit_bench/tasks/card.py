@@ -6,6 +6,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
+
 DescriptionLevel = Literal["space", "task"]
 DESCRIPTION_LEVELS: tuple[DescriptionLevel, ...] = ("space", "task")
 
@@ -21,6 +23,19 @@ class SuccessRule:
     kind: Literal["info", "return"]
     key: str = "success"
     threshold: float | None = None
+
+    def judge(self, info_seen: bool, episode_return: float) -> bool:
+        """One episode's success from what a rule looks at: whether `info[key]` was ever true, and the return."""
+        if self.kind == "info":
+            return bool(info_seen)
+        return float(episode_return) >= self.threshold
+
+    def of_episode(self, rewards: Any, flags: Any | None, within: int | None = None) -> bool:
+        """The rule on a stored episode: `rewards` (T,) and `flags` (T + 1,) of `info[key]` from the reset
+        on (None when not recorded: never a success under an info rule), over its first `within` steps."""
+        h = len(rewards) if within is None else within
+        seen = flags is not None and bool(np.asarray(flags)[1 : h + 1].any())
+        return self.judge(seen, float(np.asarray(rewards, dtype=np.float64)[:h].sum()))
 
     def describe(self) -> str:
         if self.kind == "info":

@@ -31,6 +31,9 @@ SEQUENCES: dict[str, tuple[str, ...]] = {
 # the data a pre-trained backbone (l2m, llit) learns from before a sequence: never a task of it
 PRETRAINING_SETS: dict[str, str] = {"cw10": "mt40", "cw20": "mt40"}
 
+# sequences whose datasets are the ones collected for another sequence (and checked against its manifest)
+MANIFEST_OF: dict[str, str] = {"cw20": "cw10"}
+
 SEQUENCE_DOCS = {
     "cw10": "Continual World's ten tasks, in its order (Meta-World v3, not comparable to CW's v1 numbers)",
     "cw20": "cw10 twice",
@@ -85,3 +88,17 @@ def get_sequence(name: str) -> tuple[str, ...]:
     raise LlitError(
         f"unknown sequence {name!r}; valid: {', '.join(SEQUENCES)}, mixed-<n>-s<seed> (e.g. mixed-6-s0), single-<task> (e.g. single-hammer-v3)"
     )
+
+
+def manifest_name(sequence: str) -> str:
+    """The manifest (`datasets/<name>.json`) a sequence's datasets are checked against: its own, or
+    for cw20 cw10's, and for `single-<task>` the registered sequence its task is collected with
+    (cw10, mt40, classic or mujoco)."""
+    if sequence in MANIFEST_OF:
+        return MANIFEST_OF[sequence]
+    if _SINGLE.match(sequence):
+        (task,) = get_sequence(sequence)
+        for home in ("cw10", "mt40", "classic", "mujoco"):
+            if task in SEQUENCES[home]:
+                return home
+    return sequence

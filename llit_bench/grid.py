@@ -14,8 +14,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..errors import LlitError
-from .run import RunConfig, run
+from .errors import Interrupted, LlitError
+from .leaderboard import pack, submission_problems
+from .protocol import Result, RunConfig, Stopped, run
+from .provenance import atomic_write_text
 
 
 @dataclass
@@ -53,30 +55,32 @@ def cell_config(cfg: GridConfig, method: str, seed: int) -> RunConfig:
 
 def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
     """Run every unfinished cell; returns one row per cell: method, seed, status, P, F, G, error, result path."""
-    from ..leaderboard import pack, submission_problems
-    from ..provenance import atomic_write_text
-
     rows = []
     for i, (method, seed) in enumerate(cfg.cells, 1):
         rc = cell_config(cfg, method, seed)
         path = rc.run_dir() / "result.json"
         row: dict[str, Any] = {"method": method, "seed": seed, "result": str(path)}
+        metrics: dict[str, float] = {}
         if path.exists():
             row["status"] = "skipped (finished)"
-            result = json.loads(path.read_text())
+            metrics = Result.from_json(path.read_text()).metrics
         else:
             log(f"[{i}/{len(cfg.cells)}] {method} seed {seed}: running")
             try:
                 result = run(rc)
+            except Interrupted:
+                raise
             except LlitError as e:
-                if str(e).startswith("interrupted"):
-                    raise
                 row |= {"status": "failed", "error": str(e)}
                 log(f"[{i}/{len(cfg.cells)}] {method} seed {seed}: failed: {e}")
                 rows.append(row)
                 continue
-            row["status"] = "done" if "metrics" in result else f"stopped at step {result['stopped_at']}"
-        row |= result.get("metrics", {})
+            if isinstance(result, Stopped):
+                row["status"] = f"stopped at step {result.stopped_at}"
+            else:
+                row["status"] = "done"
+                metrics = result.metrics
+        row |= metrics
         rows.append(row)
         log(
             f"[{i}/{len(cfg.cells)}] {method} seed {seed}: {row['status']}"

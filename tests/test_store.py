@@ -1,6 +1,6 @@
 import shutil
 
-from llit_bench.manifest import read_manifest, verify_manifest
+from llit_bench.store import read_manifest, verify_manifest
 
 from .conftest import run_cli
 

@@ -1,0 +1,116 @@
+"""Backbone pre-training for the pool methods: a DT trained alone on tasks outside the sequence.
+
+The pre-trained backbone is a function of the seed, the model and optimiser settings and the
+pre-training datasets only. It is a fresh `Method` (the plain learner: the same initialisation as
+every method of the seed, the same training step and warm-up), sampling every batch across the
+pre-training tasks, under its own random streams (numpy `[seed, 3]`, dropout `seed + 3_000_017`)
+inside a forked torch RNG, so nothing the calling method built before changes it and every pool
+method of one seed starts from the same backbone (paired comparisons).
+
+Content-addressed cache: `<cache_dir>/backbones/<key>.pt`, the key a sha256 of everything the
+weights depend on (seed, model, dims, optimiser settings, bf16, the datasets' sha256s, the state
+statistics, torch's version and llit_bench's source). A cache hit gives the same weights as a miss;
+the record carries the weights' own sha256 so two machines can tell whether they match.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import trange
+
+from ..data.loading import TaskData
+from ..data.windows import Batch, concat_batches, sample_windows
+from ..errors import LlitError
+from ..provenance import atomic_torch_save, stable_hash, state_sha256
+from ..tasks import get_sequence, get_task
+from .base import Method, bf16_supported
+from .config import MethodConfig
+from .context import RunContext
+
+DROPOUT_SEED_OFFSET = 3_000_017
+
+
+@dataclass(frozen=True)
+class Pretrained:
+    """A pre-trained backbone and what the result records about it."""
+
+    state_dict: dict[str, torch.Tensor]
+    record: dict[str, Any]
+    """sequence, steps, datasets (id → sha256), key, weights_sha256"""
+    cache: str
+    """"hit" or "miss" ("off" without a cache folder)"""
+
+
+class _Pretraining(Method):
+    """The plain learner, sampling each batch across every pre-training task."""
+
+    name = "pretrain"
+
+    def __init__(self, ctx: RunContext, datas: list[TaskData]):
+        super().__init__(MethodConfig(), ctx)
+        torch.manual_seed(self.seed + DROPOUT_SEED_OFFSET)
+        self.rng = np.random.default_rng([self.seed, 3])
+        self.datas = datas
+
+    def sample(self) -> Batch:
+        B, K = self.train_cfg.batch_size, self.model_cfg.context
+        pick = self.rng.choice(len(self.datas), size=B)
+        return concat_batches(
+            [sample_windows(self.datas[i], int((pick == i).sum()), K, self.dims, self.norm, self.rng) for i in np.unique(pick)]
+        )
+
+
+def pretrain_backbone(ctx: RunContext, sequence: str, steps: int, method_name: str) -> Pretrained:
+    """The backbone pre-trained on `sequence` for `steps` steps: from the cache, else trained and cached."""
+    cards = [get_task(t) for t in get_sequence(sequence)]
+    try:
+        datas = [ctx.datasets(c, "expert", sequence) for c in cards]
+    except LlitError as e:
+        raise LlitError(
+            f"{method_name} pre-trains its backbone on {sequence}: {e} (all at once: llit-bench collect --sequence {sequence}; "
+            "or --set backbone=first-task)"
+        ) from None
+    record: dict[str, Any] = {"sequence": sequence, "steps": int(steps), "datasets": {d.dataset_id: d.sha256 for d in datas}}
+    key = backbone_key(ctx, record)
+    path = Path(ctx.cache_dir) / "backbones" / f"{key}.pt" if ctx.cache_dir else None
+    if path is not None and path.exists():
+        state, cache = torch.load(path, map_location="cpu", weights_only=True), "hit"
+    else:
+        with torch.random.fork_rng(devices=[]):
+            learner = _Pretraining(replace(ctx, progress=False), datas)
+            for _ in trange(int(steps), desc=f"pre-training on {sequence}", disable=not ctx.progress, leave=False):
+                learner.train_step()
+            state = learner.model.state_dict()
+        if path is not None:
+            atomic_torch_save(path, state)  # two runs writing one key write the same bytes
+        cache = "miss" if path is not None else "off"
+    # the weights themselves: equal keys on two machines say the inputs matched; this says the result did
+    record |= {"key": key, "weights_sha256": state_sha256(state)}
+    return Pretrained(state, record, cache)
+
+
+def backbone_key(ctx: RunContext, record: dict[str, Any]) -> str:
+    """sha256 of everything the pre-trained backbone depends on."""
+    package = Path(__file__).resolve().parents[1]  # all of llit_bench: loading, windows, model, loop
+    code = b"".join(p.relative_to(package).as_posix().encode() + p.read_bytes() for p in sorted(package.rglob("*.py")))
+    norm = ctx.norm
+    arrays = [norm.mean, norm.std] + [a for k in sorted(norm.by_domain) for a in norm.by_domain[k]]
+    amp = ctx.train.amp == "on" or (ctx.train.amp == "auto" and bf16_supported())
+    what = {
+        "seed": ctx.seed,
+        "model": asdict(ctx.model),
+        "dims": asdict(ctx.dims),
+        "train": {k: getattr(ctx.train, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "batch_size")},
+        "bf16": bool(amp),
+        "pretrained_on": {k: record[k] for k in ("sequence", "steps", "datasets")},
+        "norm": hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest(),
+        "torch": torch.__version__,
+        "code": hashlib.sha256(code).hexdigest(),
+    }
+    return stable_hash(what, 32)

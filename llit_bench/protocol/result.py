@@ -1,0 +1,152 @@
+"""The result of one run (`result.json`): a dataclass that reads and writes the JSON of schema 1.
+
+`Result.from_dict(d).to_dict() == d` for every result the schema accepts (keys in the same order),
+so reading and rewriting a result, or packing it into a submission, changes no byte of what it says.
+Optional parts that a record lacks (older runs have no `uses_language`) stay absent: None here.
+The JSON Schema (`leaderboard/schemas/result-v1.schema.json`) checks a document's shape before
+`from_dict` is called on anything a user submitted.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from ..provenance import atomic_write_text
+
+RESULT_SCHEMA_VERSION = 1
+
+
+def _drop_none(d: dict[str, Any], keep: tuple[str, ...] = ()) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if v is not None or k in keep}
+
+
+@dataclass
+class MethodRecord:
+    name: str
+    config: dict[str, Any]
+    """the resolved configuration (`Method.config()`); the coefficients are under `train.extra`"""
+    task_aware: bool
+    joint: bool
+    uses_language: bool | None = None
+    diagnostics: dict[str, Any] | None = None
+
+
+@dataclass
+class ProtocolRecord:
+    id: str
+    version: int
+    spec: dict[str, Any]
+    """the protocol file's content as the run read it (validation uses the versioned file, not this)"""
+
+
+@dataclass
+class SequenceRecord:
+    name: str
+    tasks: list[str]
+
+
+@dataclass
+class SuccessMatrix:
+    steps: list[int]
+    """(E,) gradient steps since the start of the sequence at each evaluation"""
+    tasks: list[str]
+    """(T,) task ids, in sequence order"""
+    success: list[list[float]]
+    """(E, T) success rate of every task at every evaluation"""
+
+
+@dataclass
+class Result:
+    schema_version: int
+    method: MethodRecord
+    protocol: ProtocolRecord
+    sequence: SequenceRecord
+    datasets: list[dict[str, Any]]
+    """per task: task, id, sha256, in_manifest"""
+    state_normalisation: dict[str, Any] | None
+    seed: int
+    success_matrix: SuccessMatrix
+    returns_matrix: list[list[float]] | None
+    metrics: dict[str, float]
+    """P, F, G (recomputed from the matrix by validation)"""
+    timing: dict[str, Any] | None
+    package_versions: dict[str, str]
+    llit_bench_version: str | None
+    git_revision: str | None
+    hardware: dict[str, Any]
+    command: str | None
+    run_config: dict[str, Any]
+    """what `llit-bench run` was given (method, sequence, protocol, seed, overrides as `extra`, …)"""
+    unknown: dict[str, Any] = field(default_factory=dict, repr=False)
+    """top-level keys this version does not know, kept so that a rewrite loses nothing"""
+
+    # -- what the code reads --------------------------------------------------------------------
+    @property
+    def P(self) -> float:
+        return self.metrics["P"]
+
+    @property
+    def identity(self) -> tuple[str, str, int]:
+        """(sequence, protocol id, protocol version): what two results must share to be compared."""
+        return self.sequence.name, self.protocol.id, self.protocol.version
+
+    # -- JSON -----------------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Result:
+        known = {f.name for f in fields(cls)} - {"unknown"}
+        m, p, s, sm = d["method"], d["protocol"], d["sequence"], d["success_matrix"]
+        return cls(
+            schema_version=d["schema_version"],
+            method=MethodRecord(m["name"], m["config"], m["task_aware"], m["joint"], m.get("uses_language"), m.get("diagnostics")),
+            protocol=ProtocolRecord(p["id"], p["version"], p["spec"]),
+            sequence=SequenceRecord(s["name"], list(s["tasks"])),
+            datasets=d["datasets"],
+            state_normalisation=d.get("state_normalisation"),
+            seed=d["seed"],
+            success_matrix=SuccessMatrix(list(sm["steps"]), list(sm["tasks"]), sm["success"]),
+            returns_matrix=d.get("returns_matrix"),
+            metrics=d["metrics"],
+            timing=d.get("timing"),
+            package_versions=d["package_versions"],
+            llit_bench_version=d.get("llit_bench_version"),
+            git_revision=d.get("git_revision"),
+            hardware=d["hardware"],
+            command=d.get("command"),
+            run_config=d["run_config"],
+            unknown={k: v for k, v in d.items() if k not in known},
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {
+            "schema_version": self.schema_version,
+            "method": _drop_none(vars(self.method).copy()),
+            "protocol": vars(self.protocol).copy(),
+            "sequence": vars(self.sequence).copy(),
+            "datasets": self.datasets,
+            "state_normalisation": self.state_normalisation,
+            "seed": self.seed,
+            "success_matrix": vars(self.success_matrix).copy(),
+            "returns_matrix": self.returns_matrix,
+            "metrics": self.metrics,
+            "timing": self.timing,
+            "package_versions": self.package_versions,
+            "llit_bench_version": self.llit_bench_version,
+            "git_revision": self.git_revision,
+            "hardware": self.hardware,
+            "command": self.command,
+            "run_config": self.run_config,
+        }
+        return _drop_none(out, keep=("git_revision",)) | self.unknown
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str) -> Result:
+        return cls.from_dict(json.loads(text))
+
+    def write(self, path: Path) -> None:
+        atomic_write_text(path, self.to_json())

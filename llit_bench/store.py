@@ -1,0 +1,192 @@
+"""The dataset store: ids, the Minari root, the on-disk layout, hashing and manifests, in one place.
+
+A dataset `llit/<domain>/<task>/<quality>-v<N>` lives in Minari's layout under the datasets root:
+`<root>/<id>/data/main_data.hdf5` (one group `episode_<k>` per episode) and
+`<root>/<id>/data/metadata.json`. Its sha256 is the hash of `main_data.hdf5` only: `metadata.json`
+holds the command line and package versions, which may differ between two runs that write the
+same data.
+
+A manifest, `datasets/<name>.json`, lists each dataset's id, size and sha256. Which manifest a
+sequence is checked against is explicit (`manifest_name`): its own (`smoke.json` for smoke), or
+the one its tasks were collected under (cw20 → cw10; single-hammer-v3 → cw10), never "the first
+manifest in the folder that lists the id".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from .errors import LlitError
+from .provenance import atomic_write_text, sha256_file
+from .tasks import TaskCard, get_sequence
+from .tasks.sequences import manifest_name
+
+DATASET_VERSION = 0  # bump when anything that changes the data of an id changes
+MANIFEST_VERSION = 1
+DEFAULT_MANIFEST_DIR = Path("datasets")
+STAGING = ".llit-staging"  # hidden folder in the root: staged writes and collection chunks
+DATA_FILE = "main_data.hdf5"
+METADATA_FILE = "metadata.json"
+
+
+# -- ids and layout ---------------------------------------------------------------------------
+def dataset_id(card: TaskCard, quality: str) -> str:
+    """`llit/<domain>/<task>/<quality>-v<N>`, e.g. `llit/metaworld/hammer-v3/expert-v0`."""
+    return f"llit/{card.domain}/{card.name}/{quality}-v{DATASET_VERSION}"
+
+
+def datasets_root(root: str | os.PathLike | None = None) -> Path:
+    """The Minari datasets root: `root`, else `$MINARI_DATASETS_PATH`, else `~/.minari/datasets`."""
+    if root is not None:
+        return Path(root).expanduser().resolve()
+    env = os.environ.get("MINARI_DATASETS_PATH")
+    return Path(env).expanduser().resolve() if env else Path.home() / ".minari" / "datasets"
+
+
+def dataset_path(dataset_id: str, root: str | os.PathLike | None = None) -> Path:
+    return datasets_root(root) / dataset_id
+
+
+def data_dir(dataset_id: str, root: str | os.PathLike | None = None) -> Path:
+    """The folder holding `main_data.hdf5` and `metadata.json`."""
+    return dataset_path(dataset_id, root) / "data"
+
+
+def dataset_exists(dataset_id: str, root: str | os.PathLike | None = None) -> bool:
+    return (data_dir(dataset_id, root) / METADATA_FILE).exists()
+
+
+def read_metadata(dataset_id: str, root: str | os.PathLike | None = None) -> dict[str, Any]:
+    return json.loads((data_dir(dataset_id, root) / METADATA_FILE).read_text())
+
+
+def dataset_sha256(dataset_id: str, root: str | os.PathLike | None = None) -> str:
+    return sha256_file(data_dir(dataset_id, root) / DATA_FILE)
+
+
+def locate_dataset(card: TaskCard, quality: str, root: str | os.PathLike | None = None) -> str:
+    """Id of the task's dataset; a clear error with the command to make it if it is missing."""
+    did = dataset_id(card, quality)
+    if not (data_dir(did, root) / DATA_FILE).exists():
+        raise LlitError(
+            f"dataset {did} not found under {datasets_root(root)}; make it with `llit-bench collect --task {card.id} --quality {quality}`"
+        )
+    return did
+
+
+@contextlib.contextmanager
+def minari_root(path: Path) -> Iterator[None]:
+    """Point Minari at `path` for the duration (Minari reads the root from the environment)."""
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+# -- manifests --------------------------------------------------------------------------------
+def manifest_path(sequence: str, manifest_dir: str | os.PathLike = DEFAULT_MANIFEST_DIR) -> Path:
+    """The manifest a sequence's datasets are checked against (see the module docstring)."""
+    get_sequence(sequence)  # an unknown sequence is an error here, not a missing file
+    return Path(manifest_dir) / f"{manifest_name(sequence)}.json"
+
+
+def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
+    path = Path(path)
+    manifest = json.loads(path.read_text())
+    if not isinstance(manifest, dict) or manifest.get("manifest_version") != MANIFEST_VERSION or "datasets" not in manifest:
+        raise ValueError(f"{path} is not an llit-bench manifest (version {MANIFEST_VERSION})")
+    return manifest
+
+
+def manifest_entries(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """dataset id -> entry of one manifest; a one-line error when it is missing or unreadable."""
+    path = Path(path)
+    try:
+        return {e["id"]: e for e in read_manifest(path)["datasets"]}
+    except FileNotFoundError:
+        raise LlitError(f"manifest {path} not found; collect the sequence (`llit-bench collect --sequence {path.stem}`)") from None
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise LlitError(f"manifest {path} is unreadable ({e.__class__.__name__}); restore it from the repository") from None
+
+
+def expected_sha256(sequence: str, did: str, manifest_dir: str | os.PathLike = DEFAULT_MANIFEST_DIR) -> str:
+    """The sha256 the manifest of `sequence` records for dataset `did`."""
+    path = manifest_path(sequence, manifest_dir)
+    entries = manifest_entries(path)
+    if did not in entries:
+        raise LlitError(f"{did} is not in {path} (the manifest of {sequence}); collect it with `llit-bench collect --sequence {sequence}`")
+    return entries[did]["sha256"]
+
+
+def dataset_entry(dataset_id: str, root: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Manifest entry of a dataset on disk."""
+    data = data_dir(dataset_id, root)
+    meta = json.loads((data / METADATA_FILE).read_text())
+    llit = meta.get("llit", {})
+    return {
+        "id": dataset_id,
+        "task": llit.get("task_card", {}).get("id"),
+        "quality": llit.get("quality", {}).get("quality"),
+        "episodes": meta["total_episodes"],
+        "steps": meta["total_steps"],
+        "size_bytes": (data / DATA_FILE).stat().st_size,  # not metadata.json: its command line varies
+        "sha256": sha256_file(data / DATA_FILE),
+        "seed": llit.get("seed"),
+        "horizon": llit.get("horizon"),
+        "success_rate": llit.get("measured", {}).get("success_rate"),
+        "command": llit.get("regenerate"),
+    }
+
+
+def update_manifest(path: str | os.PathLike, name: str, entries: list[dict[str, Any]]) -> None:
+    """Insert or replace entries (by id) in a manifest; written atomically, sorted for clean diffs."""
+    path = Path(path)
+    manifest = read_manifest(path) if path.exists() else {"manifest_version": MANIFEST_VERSION, "name": name, "datasets": []}
+    by_id = {e["id"]: e for e in manifest["datasets"]}
+    by_id.update({e["id"]: e for e in entries})
+    manifest["datasets"] = [by_id[k] for k in sorted(by_id)]
+    atomic_write_text(path, json.dumps(manifest, indent=2) + "\n")
+
+
+def verify_dataset(entry: dict[str, Any], root: str | os.PathLike | None = None) -> str | None:
+    """None if the dataset on disk matches its entry, else a one-line problem naming the path."""
+    import h5py
+
+    data = data_dir(entry["id"], root)
+    hdf5 = data / DATA_FILE
+    if not hdf5.exists():
+        hint = f"; regenerate with `{entry['command']}`" if entry.get("command") else ""
+        return f"{data}: missing{hint}"
+    try:
+        json.loads((data / METADATA_FILE).read_text())
+    except (OSError, ValueError) as e:
+        return f"{data / METADATA_FILE}: unreadable metadata ({e.__class__.__name__})"
+    try:
+        with h5py.File(hdf5, "r") as f:
+            n = len(f.keys())
+            for key in f:  # touch every array so truncation inside the file is caught too
+                for name in ("observations", "actions", "rewards"):
+                    f[key][name][()]
+    except Exception as e:  # h5py raises OSError, KeyError, RuntimeError on damaged files
+        return f"{hdf5}: unreadable HDF5 ({str(e).splitlines()[0][:120]})"
+    if n != entry["episodes"]:
+        return f"{hdf5}: {n} episodes, manifest says {entry['episodes']}"
+    digest = sha256_file(hdf5)
+    if digest != entry["sha256"]:
+        return f"{hdf5}: sha256 mismatch (manifest {entry['sha256'][:12]}…, file {digest[:12]}…)"
+    return None
+
+
+def verify_manifest(path: str | os.PathLike, root: str | os.PathLike | None = None) -> list[str]:
+    """Every problem found for the datasets of a manifest, one line each."""
+    return [p for e in read_manifest(path)["datasets"] if (p := verify_dataset(e, root))]

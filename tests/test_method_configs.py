@@ -1,0 +1,100 @@
+"""Typed method configs: strict `--set` parsing, resolved "auto" values, records that rebuild the method."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from llit_bench.errors import LlitError
+from llit_bench.methods import METHODS, field_docs, from_record, method_class, method_config
+from llit_bench.methods.config import coerce
+from llit_bench.protocol import Result, RunConfig, run
+
+from .conftest import REPO
+
+
+def test_every_method_has_a_typed_config_with_a_documented_default():
+    for name in METHODS:
+        cls = method_class(name).Config
+        docs = field_docs(cls)
+        for key in cls.field_types():
+            assert docs.get(key), f"{name}.{key} has no docstring"
+        assert method_config(name) == cls()  # no overrides: the defaults
+
+
+def test_coerce_accepts_only_the_declared_type():
+    from typing import Literal
+
+    assert coerce(3, float) == 3.0 and isinstance(coerce(3, float), float)
+    assert coerce(None, str | None) is None and coerce("mt40", str | None) == "mt40"
+    assert coerce("pretrain", Literal["auto", "pretrain"]) == "pretrain"
+    for value, tp in [("abc", float), (True, float), (1.5, int), (True, int), (1, bool), (0, str), ("x", Literal["a", "b"])]:
+        with pytest.raises(TypeError):
+            coerce(value, tp)
+
+
+def test_overrides_are_checked_and_resolved():
+    assert method_config("ewc", {"coef": 100}).coef == 100.0
+    with pytest.raises(LlitError, match=r"^ewc: unknown coefficient 'lamda'; valid keys: coef \(float\), importance_batches \(int\)$"):
+        method_config("ewc", {"lamda": 0.5})
+    with pytest.raises(LlitError, match=r"^llit: arm_steps=2\.5 is not a int; valid keys: pool_size \(int\), "):
+        method_config("llit", {"arm_steps": 2.5})
+    cfg = method_config("llit", {})
+    assert (cfg.backbone, cfg.pretrain_sequence) == ("auto", "auto")
+    assert cfg.resolve("cw10").backbone == "pretrain" and cfg.resolve("cw10").pretrain_sequence == "mt40"
+    assert cfg.resolve("smoke").backbone == "first-task" and cfg.resolve("smoke").pretrain_sequence is None
+    assert method_config("l2m", {"backbone": "first-task"}).resolve("cw10").backbone == "first-task"
+
+
+def test_every_committed_result_rebuilds_its_method_config():
+    """`from_record` reads back what every committed run recorded: the same coefficients, typed."""
+    subs = sorted((REPO / "leaderboards" / "submissions").glob("*.json"))
+    assert len(subs) >= 20
+    for path in subs:
+        for run_ in json.loads(path.read_text())["runs"]:
+            cfg = from_record(run_["method"]["name"], run_["method"]["config"])
+            assert cfg.to_dict() == run_["method"]["config"]["train"]["extra"], path.name
+            assert cfg.resolve(run_["sequence"]["name"]) == cfg  # recorded resolved: nothing left to decide
+
+
+def test_every_committed_result_round_trips_through_result():
+    files = [p for p in (REPO / "leaderboards").rglob("*.json") if "schemas" not in p.parts]
+    n = 0
+    for path in files:
+        doc = json.loads(path.read_text())
+        for d in doc["runs"] if "runs" in doc else [doc]:
+            if "success_matrix" not in d:
+                continue
+            again = Result.from_dict(d).to_dict()
+            assert again == d and list(again) == list(d), path  # same content, same key order
+            n += 1
+    assert n >= 150
+
+
+def test_a_method_is_one_file_and_one_registry_line(smoke_datasets, tmp_path, monkeypatch):
+    monkeypatch.setitem(METHODS, "scaled-lr", "tests.example_method:ScaledLR")
+    root, manifest = smoke_datasets
+    with pytest.raises(LlitError, match=r"scaled-lr: unknown coefficient 'lr'; valid keys: lr_scale \(float\)"):
+        run(RunConfig("scaled-lr", "smoke", "smoke", out=str(tmp_path), extra={"lr": 0.0}))
+    cfg = RunConfig(
+        "scaled-lr",
+        "smoke",
+        "smoke",
+        out=str(tmp_path),
+        root=str(root),
+        manifest_dir=str(manifest.parent),
+        progress=False,
+        extra={"lr_scale": 0.0},
+    )
+    result = run(cfg)
+    assert result.method.name == "scaled-lr" and result.method.config["train"]["extra"] == {"lr_scale": 0.0}
+    assert len(result.success_matrix.steps) == 4
+    # lr_scale 0 reached the optimiser: the trained weights are still the seed's initialisation
+    from llit_bench.models.dt import DecisionTransformer, DTConfig
+
+    torch.manual_seed(0)
+    init = DecisionTransformer(DTConfig(**result.method.config["model"])).state_dict()
+    trained = torch.load(cfg.run_dir() / "model.pt", weights_only=True)
+    assert all(torch.equal(init[k], trained[k]) for k in init)
