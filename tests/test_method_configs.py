@@ -39,7 +39,7 @@ def test_overrides_are_checked_and_resolved():
     assert method_config("ewc", {"coef": 100}).coef == 100.0
     with pytest.raises(LlitError, match=r"^ewc: unknown coefficient 'lamda'; valid keys: coef \(float\), importance_batches \(int\)$"):
         method_config("ewc", {"lamda": 0.5})
-    with pytest.raises(LlitError, match=r"^llit: arm_steps=2\.5 is not a int; valid keys: pool_size \(int\), "):
+    with pytest.raises(LlitError, match=r"^llit: arm_steps=2\.5: expected int; valid keys: pool_size \(int\), "):
         method_config("llit", {"arm_steps": 2.5})
     cfg = method_config("llit", {})
     assert (cfg.backbone, cfg.pretrain_sequence) == ("auto", "auto")
