@@ -133,7 +133,11 @@ def test_dataset_hash_mismatch_is_refused_unless_allowed(smoke_datasets, tmp_pat
     (tmp_path / "man" / "smoke.json").write_text(json.dumps(m))
     args = _run_args(tmp_path / "runs", tmp_path / "man", "--method", "finetune")
     res = run_cli(args, root)
-    assert res.returncode == 2 and "differs from the manifest" in res.stderr and "--allow-dataset-mismatch" in res.stderr
+    assert (
+        res.returncode == 2
+        and f"differs from {tmp_path / 'man' / 'smoke.json'}'s" in res.stderr
+        and "--allow-dataset-mismatch" in res.stderr
+    )
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").rglob("result.json"))
     ok = run_cli(args + ["--allow-dataset-mismatch"], root)
     assert ok.returncode == 0, ok.stderr

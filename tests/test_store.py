@@ -1,6 +1,10 @@
+import json
 import shutil
 
-from llit_bench.store import read_manifest, verify_manifest
+import pytest
+
+from llit_bench.errors import LlitError
+from llit_bench.store import expected_sha256, manifest_path, read_manifest, verify_manifest
 
 from .conftest import run_cli
 
@@ -45,3 +49,42 @@ def test_list_shows_every_dataset(smoke_datasets):
     root, manifest = smoke_datasets
     res = run_cli(["datasets", "list", str(manifest)], root)
     assert res.returncode == 0 and res.stdout.count("llit/metaworld/") == 2
+
+
+def test_each_sequence_is_checked_against_its_own_manifest(tmp_path):
+    assert manifest_path("smoke", tmp_path) == tmp_path / "smoke.json"
+    assert manifest_path("cw20", tmp_path) == tmp_path / "cw10.json"  # cw20 is cw10's datasets twice
+    assert manifest_path("single-hammer-v3", tmp_path) == tmp_path / "cw10.json"
+    assert manifest_path("single-assembly-v3", tmp_path) == tmp_path / "mt40.json"
+    assert manifest_path("single-CartPole-v1", tmp_path) == tmp_path / "classic.json"
+    assert manifest_path("mixed-3-s0", tmp_path) == tmp_path / "mixed-3-s0.json"
+    with pytest.raises(
+        LlitError, match=r"manifest .*smoke\.json not found; collect the sequence \(`llit-bench collect --sequence smoke`\)"
+    ):
+        expected_sha256("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
+    (tmp_path / "smoke.json").write_text('{"manifest_version": 1, "datasets": []}')
+    with pytest.raises(LlitError, match=r"faucet-close-v3/expert-v0 is not in .*smoke\.json \(the manifest of smoke\)"):
+        expected_sha256("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
+    (tmp_path / "smoke.json").write_text("[1, 2")
+    with pytest.raises(LlitError, match=r"manifest .*smoke\.json is unreadable"):
+        expected_sha256("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
+
+
+def test_a_run_uses_its_sequences_manifest_not_another_listing_the_id(smoke_datasets, tmp_path):
+    """Another manifest in the folder (cw10.json, 100 episodes) lists the same ids with other hashes:
+    a smoke run is checked against smoke.json only, and a wrong smoke.json is named in the error."""
+    root, manifest = smoke_datasets
+    man = tmp_path / "man"
+    man.mkdir()
+    shutil.copy(manifest, man / "smoke.json")
+    other = json.loads(manifest.read_text())
+    for e in other["datasets"]:
+        e["sha256"] = "0" * 64
+    (man / "cw10.json").write_text(json.dumps(other))
+    args = ["run", "--method", "finetune", "--sequence", "smoke", "--protocol", "smoke", "--out", str(tmp_path / "runs")]
+    args += ["--manifest-dir", str(man), "--no-progress", "--max-steps", "1"]
+    res = run_cli(args, root)
+    assert res.returncode == 0, res.stderr
+    (man / "smoke.json").write_text(json.dumps(other))
+    res = run_cli(args, root)
+    assert res.returncode == 2 and f"differs from {man / 'smoke.json'}'s" in res.stderr and len(res.stderr.strip().splitlines()) == 1

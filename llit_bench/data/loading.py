@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LlitError
-from ..store import DATA_FILE, data_dir, expected_sha256, locate_dataset, read_metadata, sha256_file
+from ..provenance import sha256_file
+from ..store import DATA_FILE, data_dir, expected_sha256, locate_dataset, manifest_path, read_metadata
 from ..tasks import TaskCard
 
 
@@ -47,15 +48,18 @@ class TaskData:
         return len(self.rewards)
 
 
-def load_task_data(card: TaskCard, dataset_id: str, root: str | None = None, expected_sha256: str | None = None) -> TaskData:
-    """Read a dataset with h5py once (Minari's on-disk layout) into flat arrays."""
+def load_task_data(
+    card: TaskCard, dataset_id: str, root: str | None = None, expected_sha256: str | None = None, manifest: str | Path = "the manifest"
+) -> TaskData:
+    """Read a dataset with h5py once (Minari's on-disk layout) into flat arrays; with `expected_sha256`,
+    refuse a file whose hash differs, naming `manifest` (the file the hash came from)."""
     import h5py
 
     hdf5 = data_dir(dataset_id, root) / DATA_FILE
     digest = sha256_file(hdf5)
     if expected_sha256 is not None and digest != expected_sha256:
         raise LlitError(
-            f"{hdf5}: sha256 {digest[:12]}… differs from the manifest's {expected_sha256[:12]}…; "
+            f"{hdf5}: sha256 {digest[:12]}… differs from {manifest}'s {expected_sha256[:12]}…; "
             "re-collect it, or pass --allow-dataset-mismatch to use it anyway (the result records the hash)"
         )
     meta = read_metadata(dataset_id, root)
@@ -116,7 +120,8 @@ class DatasetLoader:
         did = locate_dataset(card, quality, self.root)
         if did not in self.loaded:
             expected = None if self.allow_mismatch else expected_sha256(sequence, did, self.manifest_dir)
-            self.loaded[did] = load_task_data(card, did, self.root, expected_sha256=expected)
+            manifest = manifest_path(sequence, self.manifest_dir)
+            self.loaded[did] = load_task_data(card, did, self.root, expected_sha256=expected, manifest=manifest)
         return self.loaded[did]
 
     def by_id(self, dataset_id: str) -> TaskData:
