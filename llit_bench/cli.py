@@ -138,18 +138,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 0
     print(summary_table(result))
     print(f"result: {cfg.run_dir() / 'result.json'}")
+    if (cfg.run_dir() / "success.png").exists():
+        print(f"plot: {cfg.run_dir() / 'success.png'}")
     return 0
+
+
+def _ints(text: str, flag: str) -> list[int]:
+    try:
+        values = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise LlitError(f"{flag} {text!r}: expected comma-separated integers, e.g. {flag} 0,1,2") from None
+    if any(v < 0 for v in values):
+        raise LlitError(f"{flag} {text!r}: seeds are 0 or more")
+    return values
 
 
 def _cmd_grid(args: argparse.Namespace) -> int:
     from .grid import GridConfig, grid_table, run_grid
     from .protocol import RunConfig, check_config
-
-    def ints(text: str) -> list[int]:
-        try:
-            return [int(x) for x in text.split(",")]
-        except ValueError:
-            raise LlitError(f"--seeds {text!r}: expected comma-separated integers, e.g. --seeds 0,1,2") from None
 
     methods = [m for m in args.methods.split(",") if m]
     base = RunConfig(
@@ -162,7 +168,7 @@ def _cmd_grid(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         extra=_coefficients(args.set),
     )
-    cfg = GridConfig(methods, ints(args.seeds), args.sequence, args.protocol, base, args.pack, args.submitter, args.code)
+    cfg = GridConfig(methods, _ints(args.seeds, "--seeds"), args.sequence, args.protocol, base, args.pack, args.submitter, args.code)
     for m in methods:  # every cell's method and --set checked before the first run, not after an hour
         check_config(RunConfig(**{**vars(base), "method": m, "protocol": args.protocol}))
     rows = run_grid(cfg)
@@ -210,6 +216,10 @@ def _cmd_infer(args: argparse.Namespace) -> int:
         raise LlitError("infer: give --task ID [ID ...], --sequence NAME or --all")
     levels = ["space", "task"] if args.level == "both" else [args.level]
     kwargs = {"base_url": args.base_url, "model": args.model, "timeout": args.timeout} if args.backend == "openai" else {}
+    if args.backend == "openai":
+        from .language.backends import OpenAIBackend
+
+        OpenAIBackend(**kwargs)  # checks the URL and the timeout now, not at the first cache miss
     llm = []  # one backend for every task: the local model loads once
 
     def backend():
@@ -255,7 +265,12 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         return 1 if bad else 0
     if args.action == "build":
         for path in lb.build(
-            Path(args.submissions), Path(args.out), args.manifest_dir, html_page=args.html, references=Path(args.references)
+            Path(args.submissions),
+            Path(args.out),
+            args.manifest_dir,
+            html_page=args.html,
+            references=Path(args.references),
+            records=Path(args.records),
         ):
             print(path)
         return 0
@@ -272,17 +287,28 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         print(args.output)
         return 0
     if args.action == "verify":
-        rec = lb.verify(Path(args.files[0]), args.seed, args.root, args.tolerance, args.write, args.manifest_dir, args.keep)
+        if len(args.files) != 1:
+            raise LlitError("leaderboard verify: give one submission file")
+        seeds = _ints(args.seeds, "--seeds") if args.seeds else None
+        records = Path(args.records) if args.write else None
+        rec = lb.verify(Path(args.files[0]), seeds, args.root, args.manifest_dir, args.keep, records, exact=args.exact)
+        tol = rec["tolerance"]
+        for s in rec["seeds"]:
+            how = "exact" if s["exact"] else f"max |Δ entry| {s['max_abs_diff']}, ΔP {s['dP']:+.3f}, ΔF {s['dF']:+.3f}"
+            print(f"{args.files[0]}: seed {s['seed']} rerun: {how}")
+            if (first := s["first_difference"]) is not None:
+                print(
+                    f"  {s['entries_differing']} entries differ; the first at step {first['step']}, {first['task']}: "
+                    f"{first['recorded']} recorded, {first['rerun']} rerun"
+                )
+            if "rerun" in s:
+                print(f"  the rerun's result: {s['rerun']}")
         print(
-            f"{args.files[0]}: seed {rec['seed']} rerun, max |Δ success| = {rec['max_abs_diff']} (tolerance {rec['tolerance']}): {'PASSED' if rec['passed'] else 'FAILED'}"
+            f"{'PASSED' if rec['passed'] else 'FAILED'} ({rec['rule']}): mean ΔP {rec['mean_dP']:+.3f} (bound {tol['P']}), "
+            f"mean ΔF {rec['mean_dF']:+.3f} (bound {tol['F']}), entries within {tol['entry']}"
         )
-        if (first := rec["first_difference"]) is not None:
-            print(
-                f"{rec['entries_differing']} entries differ; the first at step {first['step']}, {first['task']}: "
-                f"{first['recorded']} recorded, {first['rerun']} rerun"
-            )
-        if "rerun" in rec:
-            print(f"the rerun's result: {rec['rerun']}")
+        if records is not None and rec["passed"]:
+            print(f"verification records written to {records}/")
         return 0 if rec["passed"] else 1
     if args.action == "compare":
         if len(args.files) != 2:
@@ -357,7 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a coefficient of every method (JSON value)")
     p.add_argument("--pack", metavar="DIR", help="pack each method whose seeds all finished into DIR/<method>-<sequence>-<protocol>.json")
     p.add_argument("--submitter", default="llit-bench developers", help="for --pack")
-    p.add_argument("--code", default="https://github.com/llit-bench/llit-bench", help="for --pack")
+    p.add_argument("--code", default="", help="for --pack: a link to the code that made the runs (default none)")
     p.set_defaults(func=_cmd_grid)
 
     p = sub.add_parser("infer", help="task content and tips from the LLM (cached), and their grounding")
@@ -395,11 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--references", default="leaderboards/references", help="build, compare: single-task results for forward transfer")
     p.add_argument("-o", "--output", help="pack: the submission file to write")
     p.add_argument("--submitter", default="llit-bench developers", help="pack: who submits")
-    p.add_argument("--code", default="https://github.com/llit-bench/llit-bench", help="pack: link to the code that made the runs")
-    p.add_argument("--seed", type=int, help="verify: which seed to rerun (default the lowest)")
+    p.add_argument("--code", default="", help="pack: a link to the code that made the runs (default none)")
+    p.add_argument("--seeds", help="verify: which seeds to rerun, e.g. 0 or 0,2 (default every seed)")
     p.add_argument("--root", help="verify: Minari datasets root for the rerun")
-    p.add_argument("--tolerance", type=float, default=0.2, help="verify: largest allowed |Δ| of one success-matrix entry")
-    p.add_argument("--write", action="store_true", help="verify: record a passed verification in the submission")
+    p.add_argument("--exact", action="store_true", help="verify: pass only if every success entry is equal (same machine kind)")
+    p.add_argument("--write", action="store_true", help="verify: write a record per verified run into --records")
+    p.add_argument(
+        "--records", default="leaderboards/verifications", help="verify --write, build: the verification records (default %(default)s)"
+    )
     p.add_argument("--keep", help="verify: run the rerun in this folder and keep it (resumable; default a temporary folder)")
     p.set_defaults(func=_cmd_leaderboard)
 

@@ -38,7 +38,7 @@ class GridConfig:
     """pack each finished method into a submission here (None: do not pack)"""
     submitter: str = "llit-bench developers"
     """who submits (for packing)"""
-    code: str = "https://github.com/llit-bench/llit-bench"
+    code: str = ""
     """link to the code that made the runs (for packing)"""
     cells: list[tuple[str, int]] = field(init=False)
 

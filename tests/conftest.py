@@ -44,9 +44,9 @@ def smoke_datasets(tmp_path_factory):
     return root, manifests / "smoke.json"
 
 
-def run_cli(args: list[str], root: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+def run_cli(args: list[str], root: Path, timeout: float = 300, cwd: Path = REPO) -> subprocess.CompletedProcess:
     """Run the real `llit-bench` entry point in a subprocess with its own Minari root."""
-    env = {**os.environ, "MINARI_DATASETS_PATH": str(root)}
+    env = {**os.environ, "MINARI_DATASETS_PATH": str(root), "PYTHONPATH": str(REPO)}
     return subprocess.run(
-        [sys.executable, "-m", "llit_bench.cli", *args], capture_output=True, text=True, env=env, timeout=timeout, cwd=REPO
+        [sys.executable, "-m", "llit_bench.cli", *args], capture_output=True, text=True, env=env, timeout=timeout, cwd=cwd
     )

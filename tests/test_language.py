@@ -1,6 +1,7 @@
 """Language: prompts, the openai backend against a real HTTP server, the cache and its refusals, grounding."""
 
 import json
+import re
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -10,7 +11,7 @@ import pytest
 from llit_bench.errors import LlitError
 from llit_bench.language import describe, prompt, task_language
 from llit_bench.language.backends import OpenAIBackend
-from llit_bench.language.inference import SHIPPED_CACHE, parse_content, parse_tips, read_cache
+from llit_bench.language.inference import SHIPPED_CACHE, entry_hash, parse_content, parse_tips, read_cache
 from llit_bench.tasks import get_task, list_tasks
 
 HAMMER = "metaworld/hammer-v3"
@@ -55,6 +56,20 @@ class _ChatServer:
                 server.requests.append({"path": self.path, "body": body, "auth": self.headers.get("Authorization")})
                 if server.mode == "slow":
                     time.sleep(1.0)
+                if server.mode in ("drip", "huge"):
+                    self.send_response(200)
+                    self.send_header("Content-Type", "application/json")
+                    self.send_header("Content-Length", str(1 << 24))
+                    self.end_headers()
+                    try:
+                        for _ in range(60 if server.mode == "drip" else 1 << 10):  # bounded: the server stops by itself
+                            self.wfile.write(b" " if server.mode == "drip" else b" " * (1 << 14))
+                            self.wfile.flush()
+                            if server.mode == "drip":
+                                time.sleep(0.1)
+                    except OSError:
+                        pass  # the client hung up: what a deadline or a size cap does
+                    return
                 if server.mode == "500":
                     self.send_response(500)
                     self.end_headers()
@@ -110,8 +125,21 @@ def test_openai_backend_failure_paths(server):
     server.mode = "slow"
     with pytest.raises(LlitError, match="cannot reach .*timed out"):
         OpenAIBackend(base_url=server.url, model="m", retries=0, timeout=0.2).chat([{"role": "user", "content": "x"}])
+    server.mode = "drip"  # one byte every 0.1 s, for 6 s: the total deadline stops it, not the per-read timeout
+    t0 = time.perf_counter()
+    with pytest.raises(LlitError, match="cannot reach .*timed out"):
+        OpenAIBackend(base_url=server.url, model="m", retries=0, timeout=0.5).chat([{"role": "user", "content": "x"}])
+    assert time.perf_counter() - t0 < 3.0
+    server.mode = "huge"
+    with pytest.raises(LlitError, match="sent more than 1048576 bytes"):
+        OpenAIBackend(base_url=server.url, model="m", retries=0, timeout=10).chat([{"role": "user", "content": "x"}])
     with pytest.raises(LlitError, match="needs a server and a model"):
         OpenAIBackend(base_url="", model="")
+    for url in ("localhost:8000", "ftp://x/v1", "http://", "http://host:port/v1"):
+        with pytest.raises(LlitError, match=r"--base-url .* (is not an http\(s\) URL|has a malformed port)"):
+            OpenAIBackend(base_url=url, model="m")
+    with pytest.raises(LlitError, match="--timeout must be a positive number of seconds, got -1"):
+        OpenAIBackend(base_url=server.url, model="m", timeout=-1)
 
 
 def test_cache_serves_refuses_tampering_and_names_the_ways_out(server, tmp_path):
@@ -130,9 +158,24 @@ def test_cache_serves_refuses_tampering_and_names_the_ways_out(server, tmp_path)
     # an entry whose prompt hash is not today's prompt's
     data = json.loads(cache.read_text())
     key = next(k for k in data["entries"] if k.endswith("|content"))
-    data["entries"][key]["prompt_hash"] = "0" * 16
+    good = json.dumps(data)
+    data["entries"][key]["prompt_hash"] = "0" * 16  # an answer to an older prompt (its entry hash still its own)
+    data["entries"][key]["entry_hash"] = entry_hash(data["entries"][key])
     cache.write_text(json.dumps(data))
     with pytest.raises(LlitError, match="different prompt"):
+        task_language(HAMMER, "task", "openai", cache=cache, backend_kwargs=kw)
+    # an edited text is refused by name, with the way out; so is an entry that is not an object
+    data = json.loads(good)
+    data["entries"][key]["text"] = "The robot flies to the moon."
+    cache.write_text(json.dumps(data))
+    with pytest.raises(
+        LlitError,
+        match=rf"{cache}: the entry '{re.escape(key)}' was edited after it was written .*infer --task {HAMMER} --level task --refresh",
+    ):
+        task_language(HAMMER, "task", "openai", cache=cache, backend_kwargs=kw)
+    data["entries"][key] = "The robot drives the nail in."
+    cache.write_text(json.dumps(data))
+    with pytest.raises(LlitError, match=rf"the entry '{re.escape(key)}' is malformed"):
         task_language(HAMMER, "task", "openai", cache=cache, backend_kwargs=kw)
     cache.write_text('{"schema_version": 1, "entries": {')
     with pytest.raises(LlitError, match=f"{cache}.*does not parse"):

@@ -2,6 +2,7 @@
 
 import copy
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import pytest
 
 from llit_bench.errors import LlitError
 from llit_bench.grid import GridConfig, grid_table, run_grid
-from llit_bench.leaderboard import build, submission_problems, validate_file, verify
+from llit_bench.leaderboard import build, run_sha256, submission_problems, validate_file, verify
 from llit_bench.protocol import RunConfig, compute_metrics
 
 from .conftest import run_cli
@@ -122,34 +123,66 @@ def test_build_is_deterministic_and_sorted_by_P(submission, tmp_path):
     assert "0,1,2" in rows[1]
 
 
-def test_verify_passes_and_a_tampered_matrix_fails(submission, tmp_path):
+def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, tmp_path):
     sub, manifests, root = submission
     good = _write(tmp_path, sub)
-    rec = verify(good, seed=0, root=str(root), tolerance=0.0, manifest_dir=str(manifests), write=True)
-    assert rec["passed"] and rec["max_abs_diff"] == 0.0
-    assert rec["run_git_revision"] == sub["runs"][0]["git_revision"] and "git_revision" in rec
-    assert json.loads(good.read_text())["verified"]["passed"] is True
+    records = tmp_path / "records"
+    rec = verify(good, root=str(root), manifest_dir=str(manifests), records=records, exact=True)
+    assert rec["passed"] and rec["exact"] and [s["seed"] for s in rec["seeds"]] == [0, 1, 2]  # every seed by default
+    assert all(s["max_abs_diff"] == 0.0 and s["first_difference"] is None and s["dP"] == 0.0 for s in rec["seeds"])
+    assert rec["seeds"][0]["run_git_revision"] == sub["runs"][0]["git_revision"] and "git_revision" in rec
+    assert sorted(p.stem for p in records.glob("*.json")) == sorted(run_sha256(r) for r in sub["runs"])
+    # the board counts the runs whose record matches them as they are now
+    subs = tmp_path / "subs"
+    subs.mkdir()
+
+    def verified_cell(doc, records=records) -> str:
+        _write(subs, doc, "finetune.json")
+        md = build(subs, tmp_path / "board", manifests, records=records)[0].read_text()
+        return next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")[7]
+
+    assert verified_cell(sub) == "3/3 exact" and verified_cell(sub, records=None) == "no"
+    edited = copy.deepcopy(sub)
+    edited["runs"][1]["hardware"]["cpu"] += " "  # one byte, in a field nothing else checks
+    assert submission_problems(edited, manifests) == [] and verified_cell(edited) == "2/3 exact"
+    edited["verified"] = {"passed": True, "seed": 1}  # what a submission says about itself counts for nothing
+    assert verified_cell(edited) == "2/3 exact"
+    # a consistent forgery of one seed: validation cannot tell, an exact rerun can, and says where
     bad = copy.deepcopy(sub)
-    r = bad["runs"][0]
+    r = bad["runs"][1]
     r["success_matrix"]["success"][-1] = [1.0 - x for x in r["success_matrix"]["success"][-1]]
     r["metrics"] = compute_metrics(r["success_matrix"]["success"], r["success_matrix"]["steps"], r["protocol"]["spec"]["steps_per_task"])
     assert submission_problems(bad, manifests) == []  # consistent numbers: only a rerun can tell
-    assert rec["entries_differing"] == 0 and rec["first_difference"] is None
     keep = tmp_path / "rerun"
-    rec = verify(_write(tmp_path, bad, "bad.json"), seed=0, root=str(root), tolerance=0.2, manifest_dir=str(manifests), keep=str(keep))
-    assert not rec["passed"] and rec["max_abs_diff"] == 1.0
-    # the report says where the rerun first differs, and the kept rerun holds the untampered matrix
-    good_last, tasks = sub["runs"][0]["success_matrix"]["success"][-1], r["success_matrix"]["tasks"]
+    rec = verify(_write(tmp_path, bad, "bad.json"), [1], str(root), str(manifests), keep=str(keep), records=records, exact=True)
+    (s1,) = rec["seeds"]
+    assert not rec["passed"] and s1["max_abs_diff"] == 1.0 and not (records / f"{run_sha256(r)}.json").exists()
+    good_last, tasks = sub["runs"][1]["success_matrix"]["success"][-1], r["success_matrix"]["tasks"]
     flipped = [j for j, x in enumerate(good_last) if abs(1.0 - 2 * x) > 1e-9]  # 1 − x ≠ x
-    first = flipped[0]
-    assert rec["first_difference"] == {
+    assert s1["first_difference"] == {
         "step": r["success_matrix"]["steps"][-1],
-        "task": tasks[first],
-        "recorded": 1.0 - good_last[first],
-        "rerun": good_last[first],
+        "task": tasks[flipped[0]],
+        "recorded": 1.0 - good_last[flipped[0]],
+        "rerun": good_last[flipped[0]],
     }
-    assert rec["entries_differing"] == len(flipped)
-    assert json.loads(Path(rec["rerun"]).read_text())["success_matrix"]["success"][-1] == good_last
+    assert s1["entries_differing"] == len(flipped) and s1["dP"] == pytest.approx(sub["runs"][1]["metrics"]["P"] - r["metrics"]["P"])
+    assert json.loads(Path(s1["rerun"]).read_text())["success_matrix"]["success"][-1] == good_last
+
+
+def test_verification_tolerances_follow_from_the_episode_counts():
+    from llit_bench.leaderboard.verify import passes, tolerances
+
+    lite = tolerances(5, 10, 3)  # lite v3 cw10, three seeds
+    assert lite["entry"] == 1.0 and lite["P"] == pytest.approx(3 / 300**0.5) and lite["F"] == pytest.approx(3 / 150**0.5)
+    v4 = tolerances(50, 10, 3)
+    assert v4["entry"] == pytest.approx(0.3) and v4["P"] == pytest.approx(3 / 3000**0.5)  # ceil(3 · 0.1 · 50) / 50; 0.055
+    same = {"exact": True, "max_abs_diff": 0.0, "dP": 0.0, "dF": 0.0}
+    noise = {"exact": False, "max_abs_diff": 0.2, "dP": 0.04, "dF": -0.02}
+    forged = {"exact": False, "max_abs_diff": 0.2, "dP": -0.2, "dF": 0.0}  # +0.2 on every entry of every seed
+    assert passes([same] * 3, lite) and passes([same, noise, same], lite) and not passes([same, noise, same], lite, exact=True)
+    assert not passes([forged] * 3, lite)  # |−0.2| > 0.173
+    assert passes([forged, same, same], lite)  # one seed forged by 0.2: within 5-episode noise, as the docstring says
+    assert not passes([forged, same, same], v4)  # 0.067 > 0.055 at 50 episodes
 
 
 def test_committed_boards_rebuild_byte_for_byte(tmp_path):
@@ -197,6 +230,10 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
     run["metrics"] = compute_metrics(run["success_matrix"]["success"], run["success_matrix"]["steps"], 40)
     refs = tmp_path / "refs"
     refs.mkdir()
+    # single-<cw10 task> runs are checked against cw10's manifest: here, the smoke collection's
+    shutil.copytree(manifests, tmp_path / "man")
+    shutil.copy(manifests / "smoke.json", tmp_path / "man" / "cw10.json")
+    manifests = tmp_path / "man"
     _write(refs, _single_task_reference(run, 0, [0.0, 0.5]), "a.json")  # AUC^b 0.25
     _write(refs, _single_task_reference(run, 1, [0.5, 1.0]), "b.json")  # AUC^b 0.75
     table = load_references(refs, manifests)

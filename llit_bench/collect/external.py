@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from ..errors import LlitError
-from ..store import dataset_entry, dataset_exists, datasets_root, minari_root, update_manifest
+from ..store import dataset_entry, dataset_exists, dataset_path, datasets_root, minari_root, update_manifest
 from ..tasks import card_for_env_id, list_tasks
 
 
@@ -13,6 +14,15 @@ def register_external(dataset_id: str, root: str | None = None, manifest: str | 
     """Check a local Minari dataset against the card of its env and add it to a manifest."""
     import minari
 
+    base = datasets_root(root)
+    if (
+        Path(dataset_id).is_absolute()
+        or ".." in Path(dataset_id).parts
+        or not dataset_path(dataset_id, root).resolve().is_relative_to(base)
+    ):
+        raise LlitError(
+            f"--dataset {dataset_id!r} is not a dataset id under the datasets root {base}; give an id such as namespace/name-v0"
+        )
     if not dataset_exists(dataset_id, root):
         raise LlitError(
             f"no local Minari dataset {dataset_id!r} under {datasets_root(root)}; download it first (`minari download {dataset_id}`)"

@@ -27,7 +27,17 @@ from .. import __version__
 from ..envs import MAX_SEED
 from ..errors import Interrupted, LlitError
 from ..provenance import command_line, git_revision, package_versions, stable_hash
-from ..store import STAGING, dataset_entry, dataset_exists, dataset_id, datasets_root, read_metadata, update_manifest
+from ..store import (
+    STAGING,
+    dataset_entry,
+    dataset_exists,
+    dataset_id,
+    dataset_path,
+    datasets_root,
+    manifest_entries,
+    read_metadata,
+    update_manifest,
+)
 from ..tasks import TaskCard, domain_available, get_sequence, get_task
 from .qualities import QUALITIES, quality_record
 from .rollout import episode_success, run_episodes, spaces_of
@@ -150,6 +160,8 @@ def plan_jobs(cfg: CollectConfig) -> tuple[list[TaskJob], list[str]]:
         if dataset_exists(did, cfg.root) and not cfg.overwrite:
             kept.append(did)
             continue
+        if dataset_path(did, cfg.root).exists() and not cfg.overwrite:
+            raise LlitError(f"{dataset_path(did, cfg.root)} exists without data/metadata.json (a damaged dataset); rerun with --overwrite")
         horizon = cfg.horizon or card.horizon
         key = stable_hash(
             {
@@ -165,6 +177,8 @@ def plan_jobs(cfg: CollectConfig) -> tuple[list[TaskJob], list[str]]:
         chunks = [list(range(i, min(i + per_chunk, cfg.episodes))) for i in range(0, cfg.episodes, per_chunk)]
         partial = datasets_root(cfg.root) / STAGING / "partial" / f"{did.replace('/', '__')}-{key}"
         job = TaskJob(card, did, horizon, chunks, partial)
+        if cfg.overwrite:  # start this dataset over: chunks kept from an earlier run may be damaged
+            shutil.rmtree(partial, ignore_errors=True)
         partial.mkdir(parents=True, exist_ok=True)
         job.done = {c: _chunk_path(job, c) for c in range(len(chunks)) if _chunk_path(job, c).exists()}
         jobs.append(job)
@@ -183,8 +197,13 @@ def finish_job(job: TaskJob, cfg: CollectConfig, elapsed: float) -> dict[str, An
     """Assemble a task's chunks, write its dataset with full provenance, drop the chunks."""
     episodes: list[dict[str, Any]] = []
     for c in range(len(job.chunks)):
-        with open(job.done[c], "rb") as f:
-            episodes.extend(pickle.load(f))
+        try:
+            with open(job.done[c], "rb") as f:
+                episodes.extend(pickle.load(f))
+        except Exception as e:  # pickle raises many kinds on a damaged file
+            raise LlitError(
+                f"{job.done[c]}: a damaged collection chunk ({e.__class__.__name__}); rerun with --overwrite to collect {job.dataset_id} again"
+            ) from None
     returns = np.array([e["rewards"].sum() for e in episodes])
     successes = np.array([episode_success(job.card, e) for e in episodes])
     steps = int(sum(len(e["actions"]) for e in episodes))
@@ -295,9 +314,31 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
     bar.close()
     if cfg.manifest:
         ids = dict.fromkeys(dataset_id(get_task(t), cfg.quality) for t in cfg.tasks)
-        ids = [i for i in ids if dataset_exists(i, cfg.root)]
-        update_manifest(cfg.manifest, Path(cfg.manifest).stem, [dataset_entry(i, cfg.root) for i in ids])
+        entries = [dataset_entry(i, cfg.root) for i in ids if dataset_exists(i, cfg.root)]
+        path = manifest_for_collection(Path(cfg.manifest), entries)
+        if path != Path(cfg.manifest):
+            cfg.log(
+                f"{cfg.manifest} records other datasets under these ids (other episodes, seed, quality or data); it is left as it is. "
+                f"This collection's manifest: {path} (`llit-bench datasets verify {cfg.manifest}` tells whether the data reproduce it)"
+            )
+        update_manifest(path, path.stem, entries)
     return written
+
+
+def manifest_for_collection(manifest: Path, entries: list[dict[str, Any]]) -> Path:
+    """Where a collection's entries go: `manifest` when it is new or every entry it already has for
+    these ids is the same dataset (same sha256); else a manifest of its own beside it, named by the
+    settings, so that a reference manifest is never rewritten."""
+    if not manifest.exists():
+        return manifest
+    try:
+        old = manifest_entries(manifest)
+    except LlitError:
+        old = {}
+    if all(e["id"] not in old or old[e["id"]]["sha256"] == e["sha256"] for e in entries):
+        return manifest
+    first = entries[0]
+    return manifest.with_name(f"{manifest.stem}-{first['quality']}-e{first['episodes']}-s{first['seed']}.json")
 
 
 def tasks_for(sequence: str | None, tasks: list[str] | None) -> list[str]:

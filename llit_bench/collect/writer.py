@@ -17,6 +17,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from ..errors import LlitError
 from ..store import STAGING, datasets_root, minari_root
 from ..tasks import TaskCard
 
@@ -59,7 +60,7 @@ def write_dataset(
     root = datasets_root(root)
     final = root / dataset_id
     if final.exists() and not overwrite:
-        raise FileExistsError(f"{final} exists")
+        raise LlitError(f"{final} exists; rerun with --overwrite to replace it")
     stage = root / STAGING / uuid.uuid4().hex
     stage.mkdir(parents=True)
     buffers = [minari.data_collector.EpisodeBuffer(**ep) for ep in episodes]
@@ -77,7 +78,7 @@ def write_dataset(
                 else f"{llit_metadata['quality']['quality']}:{card.expert}",
                 author="llit-bench",
                 author_email="llit-bench",
-                code_permalink="https://github.com/llit-bench/llit-bench",
+                code_permalink=None,  # no public repository is known; a made-up link would be worse than none
                 description=description,
                 data_format="hdf5",
                 requirements=list(card.requirements),

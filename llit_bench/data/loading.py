@@ -62,28 +62,38 @@ def load_task_data(
             f"{hdf5}: sha256 {digest[:12]}… differs from {manifest}'s {expected_sha256[:12]}…; "
             "re-collect it, or pass --allow-dataset-mismatch to use it anyway (the result records the hash)"
         )
-    meta = read_metadata(dataset_id, root)
+    try:
+        meta = read_metadata(dataset_id, root)
+    except (OSError, ValueError) as e:
+        raise LlitError(
+            f"{data_dir(dataset_id, root)}: unreadable metadata.json ({e.__class__.__name__}); re-collect it with --overwrite"
+        ) from None
     discrete = json.loads(meta["action_space"]).get("type") == "Discrete"
     n_actions = json.loads(meta["action_space"]).get("n") if discrete else None
     obs, act, rew, ts, ep_of, starts, lengths, succ = [], [], [], [], [], [], [], []
-    with h5py.File(hdf5, "r") as f:
-        keys = sorted(f.keys(), key=lambda k: int(k.split("_")[1]))
-        offset = 0
-        for e, key in enumerate(keys):
-            g = f[key]
-            o, a, r = g["observations"][()], g["actions"][()], g["rewards"][()]
-            n = len(r)
-            obs.append(o[:n].astype(np.float32))
-            a = np.eye(n_actions, dtype=np.float32)[a.astype(np.int64)] if discrete else a.astype(np.float32).reshape(n, -1)
-            act.append(a)
-            rew.append(r.astype(np.float32))
-            ts.append(np.arange(n, dtype=np.int64))
-            ep_of.append(np.full(n, e, dtype=np.int64))
-            starts.append(offset)
-            lengths.append(n)
-            flags = g["infos"][card.success.key][()] if "infos" in g and card.success.key in g["infos"] else None
-            succ.append(card.success.of_episode(r, flags))
-            offset += n
+    try:
+        with h5py.File(hdf5, "r") as f:
+            keys = sorted(f.keys(), key=lambda k: int(k.split("_")[1]))
+            offset = 0
+            for e, key in enumerate(keys):
+                g = f[key]
+                o, a, r = g["observations"][()], g["actions"][()], g["rewards"][()]
+                n = len(r)
+                obs.append(o[:n].astype(np.float32))
+                a = np.eye(n_actions, dtype=np.float32)[a.astype(np.int64)] if discrete else a.astype(np.float32).reshape(n, -1)
+                act.append(a)
+                rew.append(r.astype(np.float32))
+                ts.append(np.arange(n, dtype=np.int64))
+                ep_of.append(np.full(n, e, dtype=np.int64))
+                starts.append(offset)
+                lengths.append(n)
+                flags = g["infos"][card.success.key][()] if "infos" in g and card.success.key in g["infos"] else None
+                succ.append(card.success.of_episode(r, flags))
+                offset += n
+    except Exception as e:  # h5py raises OSError, KeyError, RuntimeError, ValueError on damaged files
+        raise LlitError(f"{hdf5}: unreadable HDF5 ({str(e).splitlines()[0][:120]}); re-collect it with --overwrite") from None
+    if not rew:
+        raise LlitError(f"{hdf5}: no episodes; re-collect it with --overwrite")
     rewards = np.concatenate(rew)
     rtg = np.concatenate([np.cumsum(r[::-1])[::-1] for r in rew]).astype(np.float32) / np.float32(card.reward_scale)
     return TaskData(

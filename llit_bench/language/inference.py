@@ -5,8 +5,9 @@
 Templates are `prompts/content.txt` and `prompts/tips.txt`, with one worked example
 (`prompts/example.json`, a Meta-World task outside cw10): a 135M model follows an example far
 better than an instruction. Every answer is cached under `<model>|<task>|<level>|<kind>` with the
-hash of the exact prompt and decoding settings; an entry whose hash differs from today's prompt
-is refused, not used. The package ships `cache.json`, made by the embedded model for every
+hash of the exact prompt and decoding settings, and an `entry_hash` over that prompt hash and the
+answer's text: an entry whose prompt hash differs from today's prompt, or whose text was edited
+after it was written (its entry hash no longer matches), is refused, not used. The package ships `cache.json`, made by the embedded model for every
 registered task at both levels; new answers go to the user cache (LLIT_LANGUAGE_CACHE, default
 ~/.cache/llit-bench/language.json) or to --cache.
 
@@ -144,9 +145,26 @@ def read_cache(path: Path) -> dict:
     return entries
 
 
+def entry_hash(entry: dict) -> str:
+    """sha256 over what an answer says and what it answered: the prompt hash (None for human text) and the text."""
+    blob = json.dumps({"prompt_hash": entry.get("prompt_hash"), "text": entry.get("text")}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def checked_entry(key: str, entry: object, path: Path) -> dict:
+    """A cache entry whose shape and entry hash are intact; a one-line error naming it otherwise."""
+    task, level = (key.split("|") + ["?", "?", "?"])[1:3]
+    fix = f"llit-bench infer --task {task} --level {level} --refresh"
+    if not isinstance(entry, dict) or not isinstance(entry.get("text"), str) or not isinstance(entry.get("provenance"), dict):
+        raise LlitError(f"language cache {path}: the entry {key!r} is malformed (not an object with text and provenance); {fix}")
+    if entry.get("entry_hash") != entry_hash(entry):
+        raise LlitError(f"language cache {path}: the entry {key!r} was edited after it was written (its entry_hash does not match); {fix}")
+    return entry
+
+
 def write_cache_entry(path: Path, key: str, entry: dict) -> None:
     entries = read_cache(path)
-    entries[key] = entry
+    entries[key] = entry | {"entry_hash": entry_hash(entry)}
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps({"schema_version": CACHE_SCHEMA_VERSION, "entries": dict(sorted(entries.items()))}, indent=1) + "\n")
 
@@ -155,7 +173,7 @@ def _lookup(key: str, paths: list[Path]) -> tuple[dict, Path] | None:
     for p in paths:
         entry = read_cache(p).get(key)
         if entry is not None:
-            return entry, p
+            return checked_entry(key, entry, p), p
     return None
 
 
@@ -163,9 +181,9 @@ def _same_prompt(h: str, paths: list[Path]) -> dict | None:
     """An answer to the very same prompt for another task (space-level descriptions of Meta-World
     tasks are identical): greedy decoding would give the same text, so it is reused."""
     for p in paths:
-        for entry in read_cache(p).values():
-            if entry.get("prompt_hash") == h:
-                return entry
+        for key, entry in read_cache(p).items():
+            if isinstance(entry, dict) and entry.get("prompt_hash") == h:
+                return checked_entry(key, entry, p)
     return None
 
 
@@ -241,13 +259,15 @@ def human_language(task_id: str, level: str = "task") -> TaskLanguage:
     entries = read_cache(HUMAN_TEXT)
     answers, provenance = {}, {}
     for kind in ("content", "tips"):
-        entry = entries.get(f"human|{task_id}|{level}|{kind}")
+        key = f"human|{task_id}|{level}|{kind}"
+        entry = entries.get(key)
         if entry is None:
             covered = sorted({k.split("|")[1] for k in entries if k.split("|")[2] == level})
             raise LlitError(
                 f"no human-written {kind} for {task_id} at the {level} level (human.json covers {len(covered)} tasks at this level"
                 f"{': ' + ', '.join(covered) if covered else ''}); use language_backend=local for the LLM's text"
             )
+        entry = checked_entry(key, entry, HUMAN_TEXT)
         answers[kind] = entry["text"]
         provenance[kind] = entry["provenance"] | {"cache": str(HUMAN_TEXT)}
     return TaskLanguage(task_id, level, answers["content"], answers["tips"], provenance)

@@ -4,7 +4,7 @@ from .build import build
 from .compare import compare, format_comparison, runs_of, sign_flip_p
 from .references import load_references
 from .validate import load_result, result_problems, submission_problems, validate_file
-from .verify import pack, verify
+from .verify import pack, run_sha256, verification_of, verify
 
 __all__ = [
     "build",
@@ -18,5 +18,7 @@ __all__ = [
     "sign_flip_p",
     "submission_problems",
     "validate_file",
+    "run_sha256",
+    "verification_of",
     "verify",
 ]

@@ -1,27 +1,40 @@
 """Validation of results and submissions: every problem found, one line each, naming the field.
 
-Checks: the JSON parses; the JSON Schema (`schemas/*.schema.json`, versioned); P, F and G
-recomputed from the success matrix; dataset ids and sha256 against the manifest of the result's
-sequence (`store.manifest_path`); the protocol id and version against the protocol files; seeds
-against the protocol's seeds; a submission holds one method, sequence and protocol, and at least
-MIN_SEEDS distinct seeds.
+Every check is against a source of truth, never against what the submission says about itself:
+- the JSON parses, within MAX_JSON_BYTES and MAX_DEPTH, and follows the JSON Schema
+  (`schemas/*.schema.json`, versioned);
+- the protocol file (`protocol/files/<id>.json`): the id and version are known, the sequence is one
+  it allows, the seed is one of its seeds, the recorded spec equals the file's, the step axis is
+  exactly its evaluation schedule, and every success entry is finite, in [0, 1] and a multiple of
+  1 / its episodes per evaluation;
+- the task registry: the sequence is known and its task list is exactly the registry's;
+- P, F and G recomputed from the matrix with the protocol file's δ, threshold and consecutive count;
+- the dataset manifest of the sequence (`store.manifest_path`): one dataset per task, the id the
+  protocol's quality gives, and its sha256;
+- a submission holds one method, sequence and protocol, one configuration, and at least
+  MIN_SEEDS distinct seeds.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
+import math
 from importlib import resources
 from pathlib import Path
 
 from ..errors import LlitError
 from ..protocol.metrics import compute_metrics
 from ..protocol.result import Result
-from ..protocol.spec import load_protocol
-from ..store import manifest_entries, manifest_path
+from ..protocol.spec import Protocol, load_protocol
+from ..store import dataset_id, manifest_entries, manifest_path
+from ..tasks import get_sequence, get_task
 
 MIN_SEEDS = 3
 TOLERANCE = 1e-6  # recomputed metrics must match to rounding
+MAX_JSON_BYTES = 64 << 20  # a cw10 submission of three seeds is about 1 MB
+MAX_DEPTH = 32  # a result nests about 8 deep
 
 
 def schema(name: str) -> dict:
@@ -29,12 +42,34 @@ def schema(name: str) -> dict:
 
 
 def read_json(path: Path) -> dict:
+    """A JSON file read with a size cap and a depth limit; one-line errors."""
+    path = Path(path)
     try:
-        return json.loads(Path(path).read_text())
+        if path.stat().st_size > MAX_JSON_BYTES:
+            raise LlitError(f"{path}: {path.stat().st_size} bytes, more than the {MAX_JSON_BYTES} a result or submission may have")
+        doc = json.loads(path.read_bytes())
     except OSError as e:
-        raise LlitError(f"{path}: cannot read ({e.strerror})") from None
+        raise LlitError(f"{path}: cannot read ({e.strerror or e.__class__.__name__})") from None
+    except RecursionError:
+        raise LlitError(f"{path}: JSON nested more than {MAX_DEPTH} deep; not a result or submission") from None
     except ValueError as e:
         raise LlitError(f"{path}: not valid JSON (truncated or edited?): {e}") from None
+    if _depth(doc) > MAX_DEPTH:
+        raise LlitError(f"{path}: JSON nested more than {MAX_DEPTH} deep; not a result or submission")
+    return doc
+
+
+def _depth(doc) -> int:
+    """Nesting depth, without recursion."""
+    deepest, stack = 0, [(doc, 1)]
+    while stack:
+        node, d = stack.pop()
+        deepest = max(deepest, d)
+        if d > MAX_DEPTH:
+            break
+        children = node.values() if isinstance(node, dict) else node if isinstance(node, list) else ()
+        stack.extend((c, d + 1) for c in children if isinstance(c, (dict, list)))
+    return deepest
 
 
 def _schema_problems(doc: dict, name: str) -> list[str]:
@@ -65,29 +100,72 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
         return [f"{where}protocol.id: {e}"]
     if r.protocol.version != proto.version:
         out.append(f"{where}protocol.version: {r.protocol.version}, but protocol {proto.id} is version {proto.version}")
+    out += [f"{where}protocol.spec.{k}: {v}" for k, v in _spec_differences(r.protocol.spec, proto).items()]
+    try:
+        tasks = list(get_sequence(r.sequence.name))
+    except LlitError as e:
+        return out + [f"{where}sequence.name: {e}"]
+    if not proto.allows(r.sequence.name):
+        out.append(f"{where}sequence.name: protocol {proto.id} does not cover {r.sequence.name!r} (it covers {', '.join(proto.sequences)})")
+    if r.sequence.tasks != tasks or sm.tasks != tasks:
+        return out + [f"{where}sequence.tasks: not the registry's tasks of {r.sequence.name} ({', '.join(tasks)})"]
     if r.seed not in proto.seeds:
         out.append(f"{where}seed: {r.seed} is not one of protocol {proto.id}'s seeds {list(proto.seeds)}")
-    n_tasks = len(r.sequence.tasks)
-    if any(len(row) != n_tasks for row in sm.success) or len(sm.success) != len(sm.steps):
-        return out + [f"{where}success_matrix: shape does not match {len(sm.steps)} evaluations × {n_tasks} tasks"]
-    try:
-        spec = r.protocol.spec
-        metrics = compute_metrics(sm.success, sm.steps, spec["steps_per_task"], spec["threshold"], spec["consecutive"])
-    except (KeyError, ValueError) as e:
-        return out + [f"{where}success_matrix: metrics cannot be recomputed ({e})"]
+    schedule = list(range(proto.eval_every, len(tasks) * proto.steps_per_task + 1, proto.eval_every))
+    if sm.steps != schedule:
+        return out + [f"{where}success_matrix.steps: not protocol {proto.id}'s schedule (every {proto.eval_every} steps to {schedule[-1]})"]
+    if any(len(row) != len(tasks) for row in sm.success) or len(sm.success) != len(sm.steps):
+        return out + [f"{where}success_matrix: shape does not match {len(sm.steps)} evaluations × {len(tasks)} tasks"]
+    n = proto.eval_episodes
+    for e, row in enumerate(sm.success):
+        for i, x in enumerate(row):
+            if not (isinstance(x, (int, float)) and math.isfinite(x) and 0 <= x <= 1 and abs(x * n - round(x * n)) < 1e-6):
+                out.append(
+                    f"{where}success_matrix.success[{e}][{i}]: {x!r} is not a success rate of {n} episodes (a multiple of 1/{n} in [0, 1])"
+                )
+                return out
+    metrics = compute_metrics(sm.success, sm.steps, proto.steps_per_task, proto.threshold, proto.consecutive)
     for k, v in metrics.items():
         if k in r.metrics and abs(r.metrics[k] - v) > TOLERANCE:
-            out.append(f"{where}metrics.{k}: {r.metrics[k]} but the success matrix gives {v:.6g}")
+            out.append(f"{where}metrics.{k}: {r.metrics[k]} but the success matrix gives {v:.6g} under protocol {proto.id}")
     try:
         manifest = manifest_path(r.sequence.name, manifest_dir)
         hashes = {k: e["sha256"] for k, e in manifest_entries(manifest).items()}
     except LlitError as e:
         return out + [f"{where}sequence.name: {e}"]
-    for i, d in enumerate(r.datasets):
-        if d["id"] not in hashes:
+    if len(r.datasets) != len(tasks):
+        return out + [f"{where}datasets: {len(r.datasets)} entries for {len(tasks)} tasks"]
+    for i, (d, task) in enumerate(zip(r.datasets, tasks)):
+        expected = dataset_id(get_task(task), proto.quality)
+        if d["task"] != task or d["id"] != expected:
+            out.append(
+                f"{where}datasets[{i}]: {d['id']} for {d['task']}, but task {i} is {task} and protocol {proto.id} trains on {expected}"
+            )
+        elif d["id"] not in hashes:
             out.append(f"{where}datasets[{i}].id: {d['id']} is not in {manifest}")
         elif hashes[d["id"]] != d["sha256"]:
             out.append(f"{where}datasets[{i}].sha256: {d['sha256'][:12]}… differs from {manifest}'s {hashes[d['id']][:12]}… ({d['id']})")
+    return out
+
+
+def _spec_differences(recorded: dict, proto: Protocol) -> dict[str, str]:
+    """Rules of the recorded spec that differ from the protocol file's (a field the record lacks
+    counts as the field's default; the description is not a rule)."""
+    truth = json.loads(json.dumps(proto.to_dict()))
+    out = {}
+    for f in dataclasses.fields(Protocol):
+        if f.name == "description":
+            continue
+        default = (
+            f.default
+            if f.default is not dataclasses.MISSING
+            else f.default_factory()
+            if f.default_factory is not dataclasses.MISSING
+            else None
+        )
+        value = recorded.get(f.name, default)
+        if value != truth[f.name]:
+            out[f.name] = f"{value!r}, but protocol {proto.id} v{proto.version} says {truth[f.name]!r}"
     return out
 
 

@@ -1,31 +1,63 @@
-"""Pack runs into a submission; re-run one seed of a submission and compare success matrices.
+"""Pack runs into a submission; verify a submission by rerunning its seeds; verification records.
 
-The rerun is rebuilt from what the result records, not from what it was given: the method and its
-resolved config (`methods.from_record`), the sequence, protocol and seed.
+A rerun is rebuilt from what the result records, not from what it was given: the method and its
+resolved config (`methods.from_record`), the sequence, protocol and seed, with the run's torch
+threads. Every seed is rerun unless `seeds` says otherwise.
 
-Tolerance: the largest absolute difference between two entries of the success matrix. On the
-machine kind a run was made on, a rerun is exact (0.0; the protocol fixes every seed). Across
-CPUs, float reductions differ in their last bits and a policy can flip an episode: the default
-tolerance, 0.2, allows one episode of five to flip in an entry of a `lite` run.
+When a verification passes. On the machine kind a run was made on, a rerun is exact: every entry
+of the success matrix equal (the protocol fixes every seed). Across CPUs, float reductions differ in
+their last bits, a policy can flip an episode, and from there the rerun is a fresh sample of the
+episodes. Each entry is a mean of n episodes, so a difference of two such samples has a standard
+deviation of at most sqrt(2 · 1/4 / n) (p(1 − p) ≤ 1/4). The rule, with z = 3:
+- every entry: |Δ| ≤ z · sqrt(1 / (2n)), rounded up to a multiple of 1/n (at most 1);
+- P, pooled over the S rerun seeds of T tasks: |mean ΔP| ≤ z · sqrt(1 / (2 n T S));
+- F (a difference of two entries per task): |mean ΔF| ≤ z · sqrt(1 / (n T S)).
+The record says whether the rerun was exact, and the board shows it. A forgery smaller than these
+bounds passes a rerun on another machine: at 5 episodes, 10 tasks and 3 seeds the bound on P is
+0.17; more episodes per evaluation (protocol v4) shrink it.
+
+A passed verification is written as one record per run, `<records>/<sha256>.json`, the sha256 of
+the run's canonical JSON (`run_sha256`). `build` marks a run verified only where such a record
+exists for the run as it is now: editing any byte of a verified run makes it unverified.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
+import math
 import tempfile
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..errors import LlitError
 from ..methods import from_record
 from ..protocol.result import Result
+from ..protocol.spec import load_protocol
 from ..provenance import atomic_write_text, git_revision, hardware
 from .validate import read_json, submission_problems
 
-DEFAULT_TOLERANCE = 0.2
+Z = 3.0
+DEFAULT_RECORDS = Path("leaderboards/verifications")
+
+
+def run_sha256(run: dict[str, Any]) -> str:
+    """sha256 of a run's canonical JSON (sorted keys, no whitespace): what a verification is bound to."""
+    return hashlib.sha256(json.dumps(run, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode()).hexdigest()
+
+
+def tolerances(episodes: int, tasks: int, seeds: int) -> dict[str, float]:
+    """The bounds of the module docstring."""
+    entry = min(1.0, math.ceil(Z * math.sqrt(1 / (2 * episodes)) * episodes - 1e-9) / episodes)
+    return {
+        "entry": entry,
+        "P": Z * math.sqrt(1 / (2 * episodes * tasks * seeds)),
+        "F": Z * math.sqrt(1 / (episodes * tasks * seeds)),
+    }
 
 
 def pack(result_files: list[Path], submitter: str, code: str) -> dict:
@@ -44,80 +76,137 @@ def pack(result_files: list[Path], submitter: str, code: str) -> dict:
     }
 
 
-def verify(
-    path: Path,
-    seed: int | None = None,
-    root: str | None = None,
-    tolerance: float = DEFAULT_TOLERANCE,
-    write: bool = False,
-    manifest_dir: str = "datasets",
-    keep: str | None = None,
-) -> dict:
-    """Re-run one seed from its recorded config; returns the verification record.
-
-    With `keep`, the rerun's run folder goes there and stays (its result.json, for a look at a failed
-    verification), and an interrupted verification resumes from its checkpoint; without it, the
-    rerun runs in a temporary folder that is removed."""
+def _rerun(recorded: Result, out: str, root: str | None, manifest_dir: str, resume: bool) -> tuple[Result, Path]:
     from ..protocol import RunConfig, run
 
-    git_revision()  # read now: the rerun takes as long as the run, and the checkout may move on
-    sub = read_json(path)
-    problems = submission_problems(sub, manifest_dir)
-    if problems:
-        raise LlitError(f"{path}: {problems[0]}; fix it before verifying (llit-bench leaderboard validate {path})")
-    runs = {r.seed: r for r in (Result.from_dict(d) for d in sub["runs"])}
-    seed = min(runs) if seed is None else seed
-    if seed not in runs:
-        raise LlitError(f"{path}: no run with seed {seed}; it has {sorted(runs)}")
-    recorded = runs[seed]
-    rc = recorded.run_config
     config = from_record(recorded.method.name, recorded.method.config)
     threads = recorded.hardware.get("torch_threads")
     if threads:  # the run's float reductions split over this many threads; rerun with the same
         import torch
 
         torch.set_num_threads(int(threads))
+    rc = recorded.run_config
+    cfg = RunConfig(
+        method=recorded.method.name,
+        sequence=recorded.sequence.name,
+        protocol=recorded.protocol.id,
+        seed=recorded.seed,
+        out=out,
+        root=root if root is not None else rc.get("root"),
+        manifest_dir=manifest_dir,
+        eval_workers=rc.get("eval_workers", 2),
+        resume=resume,
+        progress=False,
+        extra=config.to_dict(),
+    )
+    fresh = run(cfg)
+    fresh_path = cfg.run_dir() / "result.json"
+    return fresh, fresh_path
+
+
+def verify(
+    path: Path,
+    seeds: list[int] | None = None,
+    root: str | None = None,
+    manifest_dir: str = "datasets",
+    keep: str | None = None,
+    records: Path | None = None,
+    exact: bool = False,
+) -> dict:
+    """Rerun `seeds` (default: every seed) of a submission and compare; returns the verification.
+
+    With `keep`, the reruns' run folders go there and stay (their result.json, for a look at a failed
+    verification), and an interrupted verification resumes from its checkpoints; without it, they
+    run in a temporary folder that is removed. With `records`, a passed verification writes one
+    record per rerun run there. `exact`: pass only if every entry is equal."""
+    git_revision()  # read now: a rerun takes as long as the run, and the checkout may move on
+    sub = read_json(path)
+    problems = submission_problems(sub, manifest_dir)
+    if problems:
+        raise LlitError(f"{path}: {problems[0]}; fix it before verifying (llit-bench leaderboard validate {path})")
+    docs = {d["seed"]: d for d in sub["runs"]}
+    seeds = sorted(docs) if seeds is None else sorted(set(seeds))
+    missing = [s for s in seeds if s not in docs]
+    if missing:
+        raise LlitError(f"{path}: no run with seed {missing[0]}; it has {sorted(docs)}")
+    proto = load_protocol(sub["protocol"])
+    n_tasks = len(docs[seeds[0]]["sequence"]["tasks"])
+    tol = tolerances(proto.eval_episodes, n_tasks, len(seeds))
+    per_seed = []
     folder = contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory()
     with folder as tmp:
-        cfg = RunConfig(
-            method=recorded.method.name,
-            sequence=recorded.sequence.name,
-            protocol=recorded.protocol.id,
-            seed=recorded.seed,
-            out=tmp,
-            root=root if root is not None else rc.get("root"),
-            manifest_dir=manifest_dir,
-            eval_workers=rc.get("eval_workers", 2),
-            resume=bool(keep),
-            progress=False,
-            extra=config.to_dict(),
-        )
-        fresh = run(cfg)
-    a, b = np.asarray(recorded.success_matrix.success), np.asarray(fresh.success_matrix.success)
-    if a.shape != b.shape:
-        raise LlitError(f"verify: the rerun's success matrix has shape {b.shape}, the submission's {a.shape}")
-    gap = np.abs(a - b)
-    diff = float(gap.max())
-    differ = np.argwhere(gap > 1e-9)  # (evaluation, task) of every entry that changed
+        for seed in seeds:
+            recorded = Result.from_dict(docs[seed])
+            fresh, fresh_path = _rerun(recorded, str(Path(tmp) / f"seed{seed}"), root, manifest_dir, resume=bool(keep))
+            a, b = np.asarray(recorded.success_matrix.success), np.asarray(fresh.success_matrix.success)
+            if a.shape != b.shape:
+                raise LlitError(f"verify: seed {seed}'s rerun has a success matrix of shape {b.shape}, the submission's {a.shape}")
+            gap = np.abs(a - b)
+            differ = np.argwhere(gap > 1e-9)  # (evaluation, task) of every entry that changed
+            per_seed.append(
+                {
+                    "seed": seed,
+                    "run_sha256": run_sha256(docs[seed]),
+                    "exact": not len(differ),
+                    "max_abs_diff": round(float(gap.max()), 6),
+                    "entries_differing": int(len(differ)),
+                    "first_difference": _first_difference(recorded.success_matrix, a, b, differ),
+                    "dP": round(fresh.metrics["P"] - recorded.metrics["P"], 6),
+                    "dF": round(fresh.metrics["F"] - recorded.metrics["F"], 6),
+                    "run_git_revision": recorded.git_revision,
+                    **({"rerun": str(fresh_path)} if keep else {}),
+                }
+            )
+    mean_dp = float(np.mean([s["dP"] for s in per_seed]))
+    mean_df = float(np.mean([s["dF"] for s in per_seed]))
+    all_exact = all(s["exact"] for s in per_seed)
     record = {
-        "seed": seed,
-        "max_abs_diff": round(diff, 6),
-        "tolerance": tolerance,
-        "passed": diff <= tolerance,
-        "entries_differing": int(len(differ)),
-        "first_difference": _first_difference(recorded.success_matrix, a, b, differ),
-        "hardware": hardware().get("cpu"),
-        # a rerun on other code can pass only by tolerance: say which code ran, next to the run's
-        "git_revision": git_revision(),
-        "run_git_revision": recorded.git_revision,
+        "submission": Path(path).name,
+        "method": sub["method"],
+        "sequence": sub["sequence"],
+        "protocol": f"{proto.id} v{proto.version}",
+        "seeds": per_seed,
+        "mean_dP": round(mean_dp, 6),
+        "mean_dF": round(mean_df, 6),
+        "tolerance": {k: round(v, 4) for k, v in tol.items()},
+        "exact": all_exact,
+        "passed": passes(per_seed, tol, exact),
+        "rule": "exact" if exact else f"entries, pooled P and F within z = {Z:g} episode-noise bounds (leaderboard/verify.py)",
+        "hardware": hardware(),
+        "git_revision": git_revision(),  # a rerun on other code can pass only by tolerance: say which code ran
         "date": datetime.now(timezone.utc).date().isoformat(),
     }
-    if keep:
-        record["rerun"] = str(cfg.run_dir() / "result.json")
-    if write and record["passed"]:
-        sub["verified"] = record
-        atomic_write_text(Path(path), json.dumps(sub, indent=1) + "\n")
+    if records is not None and record["passed"]:
+        for s in per_seed:
+            shared = {k: v for k, v in record.items() if k != "seeds"}
+            atomic_write_text(Path(records) / f"{s['run_sha256']}.json", json.dumps(shared | {"run": s}, indent=1) + "\n")
     return record
+
+
+def passes(per_seed: list[dict[str, Any]], tol: dict[str, float], exact: bool = False) -> bool:
+    """The rule of the module docstring over the per-seed comparisons (max_abs_diff, dP, dF, exact)."""
+    if exact:
+        return all(s["exact"] for s in per_seed)
+    mean_dp = float(np.mean([s["dP"] for s in per_seed]))
+    mean_df = float(np.mean([s["dF"] for s in per_seed]))
+    entries = all(s["max_abs_diff"] <= tol["entry"] + 1e-9 for s in per_seed)
+    return entries and abs(mean_dp) <= tol["P"] + 1e-9 and abs(mean_df) <= tol["F"] + 1e-9
+
+
+def verification_of(run: dict[str, Any], records: Path | None) -> dict | None:
+    """The passed verification record of this run as it is now, or None (no record, or the run changed)."""
+    if records is None:
+        return None
+    h = run_sha256(run)
+    path = Path(records) / f"{h}.json"
+    if not path.is_file():
+        return None
+    try:
+        rec = read_json(path)
+    except LlitError:
+        return None
+    ok = isinstance(rec, dict) and rec.get("passed") is True and isinstance(rec.get("run"), dict) and rec["run"].get("run_sha256") == h
+    return rec if ok else None
 
 
 def _first_difference(matrix, a: np.ndarray, b: np.ndarray, differ: np.ndarray) -> dict | None:

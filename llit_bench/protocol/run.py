@@ -131,7 +131,17 @@ def check_config(cfg: RunConfig) -> MethodConfig:
         raise LlitError(f"--eval-workers must be at least 1, got {cfg.eval_workers}")
     get_sequence(cfg.sequence)
     load_protocol(cfg.protocol, cfg.sequence)
-    return method_config(cfg.method, cfg.extra)
+    config = method_config(cfg.method, cfg.extra)
+    out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise LlitError(f"--out {out} is a file; give a folder for the runs")
+    try:
+        cfg.run_dir().mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise LlitError(
+            f"--out {out}: cannot create {cfg.run_dir()} ({e.strerror or e.__class__.__name__}); give a writable folder"
+        ) from None
+    return config
 
 
 def prepare(cfg: RunConfig) -> PreparedRun:

@@ -1,0 +1,134 @@
+"""Bad input, tried systematically over every command: a non-zero exit, one line on stderr naming the
+problem, no traceback, and no file written outside the run's own folder."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from .conftest import REPO, run_cli
+
+SUB = REPO / "leaderboards" / "submissions" / "finetune-smoke-smoke.json"
+
+
+def _files(*roots: Path) -> dict[str, tuple[int, int]]:
+    return {str(p): (p.stat().st_size, p.stat().st_mtime_ns) for r in roots if r.exists() for p in r.rglob("*") if p.is_file()}
+
+
+def _bad_files(tmp: Path) -> dict[str, Path]:
+    """Malformed inputs, each a file of its own."""
+    files = {}
+    sub = json.loads(SUB.read_text())
+    files["truncated"] = tmp / "truncated.json"
+    files["truncated"].write_text(SUB.read_text()[:300])
+    files["deep"] = tmp / "deep.json"
+    files["deep"].write_text("[" * 5000 + "]" * 5000)
+    files["list"] = tmp / "list.json"
+    files["list"].write_text("[1, 2, 3]")
+    traversal = json.loads(json.dumps(sub))
+    traversal["sequence"] = "../../../x"
+    for r in traversal["runs"]:
+        r["sequence"]["name"] = "../../../x"
+    files["traversal"] = tmp / "subs-traversal" / "evil.json"
+    files["traversal"].parent.mkdir()
+    files["traversal"].write_text(json.dumps(traversal))
+    spec = json.loads(json.dumps(sub))
+    for r in spec["runs"]:
+        r["protocol"]["spec"]["threshold"] = 0.0
+    files["spec"] = tmp / "spec.json"
+    files["spec"].write_text(json.dumps(spec))
+    odd = json.loads(json.dumps(sub))
+    odd["runs"][0]["success_matrix"]["success"][0][0] = 0.3  # not a multiple of 1/2 (smoke: 2 episodes)
+    files["odd"] = tmp / "odd.json"
+    files["odd"].write_text(json.dumps(odd))
+    files["not_json"] = tmp / "manifest.json"
+    files["not_json"].write_text("{nope")
+    files["a_file"] = tmp / "a-file"
+    files["a_file"].write_text("x")
+    return files
+
+
+def test_bad_input_over_every_command(tmp_path, smoke_datasets):
+    root, manifest = smoke_datasets
+    work = tmp_path / "work"  # the commands' working folder: their relative defaults land here
+    work.mkdir()
+    shutil.copytree(manifest.parent, work / "datasets")
+    f = _bad_files(tmp_path)
+    run = ["run", "--sequence", "smoke", "--protocol", "smoke", "--no-progress"]
+    cases: list[tuple[list[str], str]] = [
+        (["tasks", "--show", "metaworld/nosuch-v3"], "unknown task"),
+        (["collect"], "give either --sequence NAME or --task"),
+        (["collect", "--sequence", "smoke", "--episodes", "0"], "--episodes must be at least 1"),
+        (["collect", "--sequence", "smoke", "--seed", "-1"], "--seed must be in [0, 9999]"),
+        (["collect", "--sequence", "smoke", "--quality", "great"], "unknown quality 'great'"),
+        (["collect", "--sequence", "cw99"], "unknown sequence 'cw99'"),
+        (["collect", "--dataset", "../../outside-v0"], "is not a dataset id under the datasets root"),
+        (["collect", "--dataset", "/etc/passwd"], "is not a dataset id under the datasets root"),
+        (["datasets", "verify", str(f["not_json"])], "unreadable manifest"),
+        (["datasets", "list", "--manifest-dir", str(tmp_path / "empty")], "no manifests in"),
+        ([*run, "--method", "sgd"], "unknown method 'sgd'"),
+        ([*run, "--method", "finetune", "--seed", "-1"], "--seed must be 0 or more"),
+        ([*run, "--method", "finetune", "--eval-workers", "0"], "--eval-workers must be at least 1"),
+        ([*run, "--method", "ewc", "--set", "lamda=0.5"], "ewc: unknown coefficient 'lamda'"),
+        ([*run, "--method", "ewc", "--set", "coef=abc"], "ewc: coef='abc': expected float"),
+        ([*run, "--method", "ewc", "--set", "coef"], "--set 'coef': expected key=value"),
+        ([*run, "--method", "finetune", "--out", str(f["a_file"])], "is a file; give a folder"),
+        ([*run, "--method", "finetune", "--out", "/proc/llit-bench-x"], "cannot create"),
+        ([*run, "--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'"),
+        ([*run, "--method", "finetune", "--protocol", "lite", "--sequence", "cw20"], "is not defined for sequence 'cw20'"),
+        (["grid", "--methods", "finetune", "--sequence", "smoke", "--seeds", "a,b"], "--seeds 'a,b': expected comma-separated integers"),
+        (["grid", "--methods", "finetune,nope", "--sequence", "smoke"], "unknown method 'nope'"),
+        (["grid", "--methods", "ewc", "--sequence", "smoke", "--set", "nosuchkey=1"], "ewc: unknown coefficient 'nosuchkey'"),
+        (["infer"], "give --task ID"),
+        (["infer", "--task", "metaworld/nosuch-v3"], "unknown task"),
+        (
+            ["infer", "--task", "metaworld/hammer-v3", "--backend", "openai", "--base-url", "localhost:1", "--model", "m"],
+            "is not an http(s) URL",
+        ),
+        (
+            [
+                "infer",
+                "--task",
+                "metaworld/hammer-v3",
+                "--backend",
+                "openai",
+                "--base-url",
+                "http://127.0.0.1:9/v1",
+                "--model",
+                "m",
+                "--timeout",
+                "-1",
+            ],
+            "--timeout must be a positive number",
+        ),
+        (["leaderboard", "validate", str(tmp_path / "nothing.json")], "cannot read"),
+        (["leaderboard", "validate", str(f["truncated"])], "not valid JSON"),
+        (["leaderboard", "validate", str(f["deep"])], "nested more than"),
+        (["leaderboard", "validate", str(f["spec"])], "protocol.spec.threshold"),
+        (["leaderboard", "validate", str(f["odd"])], "is not a success rate of 2 episodes"),
+        (["leaderboard", "compare", str(f["truncated"]), str(SUB)], "not valid JSON"),
+        (["leaderboard", "compare", str(SUB)], "give two sides"),
+        (["leaderboard", "pack", str(SUB)], "give -o"),
+        (["leaderboard", "verify"], "give one submission file"),
+        (["leaderboard", "verify", str(f["deep"])], "nested more than"),
+        (["leaderboard", "verify", str(SUB), "--seeds", "7", "--manifest-dir", str(REPO / "datasets")], "no run with seed 7"),
+        (["leaderboard", "build", "--submissions", str(tmp_path / "nonexistent")], "is not a folder of submissions"),
+        (["leaderboard", "build", "--submissions", str(f["traversal"].parent), "--out", str(work / "boards")], "sequence.name"),
+        (["methods", "--show", "nosuch"], "unknown method 'nosuch'"),
+        (["experts", "--sequence", "cw99"], "unknown sequence 'cw99'"),
+    ]
+    before = _files(work, root, tmp_path / "subs-traversal")
+    for args, message in cases:
+        res = run_cli(args, root, cwd=work)
+        lines = res.stderr.strip().splitlines()
+        where = f"llit-bench {' '.join(args)}: exit {res.returncode}, stderr {res.stderr[-400:]!r}"
+        assert res.returncode != 0, where
+        assert "Traceback" not in res.stderr and len(lines) <= 1, where  # one line (validate reports on stdout)
+        assert message in res.stderr or message in res.stdout, where
+    after = _files(work, root, tmp_path / "subs-traversal")
+    changed = {p for p in set(before) | set(after) if before.get(p) != after.get(p)}
+    assert all("/runs/" in p for p in changed), sorted(changed)  # only a run's own folder may appear
+    assert not (tmp_path.parent / "x").exists() and not list(tmp_path.rglob("x-*.md"))
+    print(f"{len(cases)} bad inputs tried")
+    assert len(cases) >= 40
