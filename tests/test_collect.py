@@ -1,5 +1,6 @@
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -92,7 +93,37 @@ def test_existing_dataset_is_skipped_unless_overwrite(minari_root, tmp_path):
     assert path.stat().st_mtime_ns == mtime
     over = run_cli(args[:3] + ["--episodes", "3", "--overwrite", "--no-progress", "--manifest-dir", str(tmp_path)], minari_root)
     assert over.returncode == 0
-    assert json.loads((tmp_path / "tasks.json").read_text())["datasets"][0]["episodes"] == 3
+    # the manifest it started from is a reference: never rewritten; this collection gets its own
+    assert json.loads((tmp_path / "tasks.json").read_text())["datasets"][0]["episodes"] == 2
+    assert json.loads((tmp_path / "tasks-expert-e3-s0.json").read_text())["datasets"][0]["episodes"] == 3
+    assert f"{tmp_path / 'tasks.json'} records other datasets under these ids" in over.stderr and "left as it is" in over.stderr
+    assert run_cli(["datasets", "verify", str(tmp_path / "tasks.json")], minari_root).returncode == 1  # the data no longer reproduce it
+
+
+def test_a_damaged_dataset_and_a_damaged_chunk_are_named_and_overwrite_recovers(minari_root, tmp_path):
+    from llit_bench.collect.runner import plan_jobs
+
+    args = ["collect", "--task", "classic/CartPole-v1", "--episodes", "2", "--no-progress", "--manifest-dir", str(tmp_path)]
+    assert run_cli(args, minari_root).returncode == 0
+    did = "llit/classic/CartPole-v1/expert-v0"
+    (minari_root / did / "data" / "metadata.json").unlink()
+    res = run_cli(args, minari_root)
+    assert res.returncode == 2 and "exists without data/metadata.json (a damaged dataset); rerun with --overwrite" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert run_cli(args + ["--overwrite"], minari_root).returncode == 0
+    # a chunk left by an earlier run, damaged: named; --overwrite collects again
+    cfg = CollectConfig(tasks=["classic/CartPole-v1"], episodes=2, overwrite=True, progress=False)
+    (job,), _ = plan_jobs(cfg)
+    assert len(job.chunks) == 1
+    (job.partial_dir / "chunk_00000.pkl").write_bytes(b"not a pickle")
+    shutil.rmtree(minari_root / did)
+    res = run_cli(args, minari_root)
+    errors = [ln for ln in res.stderr.strip().splitlines() if ln.startswith("llit-bench: error:")]
+    assert res.returncode == 2 and len(errors) == 1 and "a damaged collection chunk" in errors[0] and "--overwrite" in errors[0]
+    assert "Traceback" not in res.stderr and not (minari_root / did).exists()
+    ok = run_cli(args + ["--overwrite"], minari_root)
+    assert ok.returncode == 0, ok.stderr
+    assert minari.load_dataset(did).total_episodes == 2
 
 
 def _interrupted_then_resumed(minari_root, tmp_path, sig):

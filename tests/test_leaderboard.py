@@ -169,6 +169,24 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     assert json.loads(Path(s1["rerun"]).read_text())["success_matrix"]["success"][-1] == good_last
 
 
+def test_free_text_renders_as_plain_text_in_both_boards(submission, tmp_path):
+    sub, manifests, _ = submission
+    evil = copy.deepcopy(sub)
+    evil["submitter"] = "<script>alert(1)</script> | x"
+    evil["code"] = "javascript:alert(1) | `y`"
+    for r in evil["runs"]:
+        r["hardware"]["cpu"] = "<img src=x onerror=alert(1)>|cpu"
+    subs = tmp_path / "subs"
+    subs.mkdir()
+    _write(subs, evil, "evil.json")
+    md_path, _, html_path = build(subs, tmp_path / "out", manifests, html_page=True)
+    md, page = md_path.read_text(), html_path.read_text()
+    row = next(ln for ln in md.splitlines() if ln.startswith("| finetune |"))
+    assert "<script>" not in md and "<img" not in md and "&lt;script&gt;" in row
+    assert row.count(" | ") == 9  # ten cells: every pipe in the text is escaped, none splits a cell
+    assert "<script>" not in page and "<img" not in page and "&lt;img src=x onerror=alert(1)&gt;|cpu" in page
+
+
 def test_verification_tolerances_follow_from_the_episode_counts():
     from llit_bench.leaderboard.verify import passes, tolerances
 

@@ -276,3 +276,41 @@ def test_multitask_is_told_the_task_and_balances_its_batch(setup):
         a0 = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, torch.zeros(8, dtype=torch.long))
         a1 = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, torch.ones(8, dtype=torch.long))
     assert not torch.allclose(a0, a1)  # the same observations act differently per task index
+
+
+def test_pretraining_is_the_plain_loop_it_stands_for(setup, smoke_datasets):
+    """`pretrain_backbone` runs the plain learner's training step; it gives the same weights, bit for
+    bit, as the loop written out: a fresh DT of the seed, warm-up, a batch across tasks, clip, AdamW."""
+    import numpy as np
+
+    from llit_bench.data.windows import concat_batches, sample_windows
+    from llit_bench.methods.pretrain import pretrain_backbone
+    from llit_bench.models.dt import DecisionTransformer, configure_optimizer, dt_loss
+
+    datas, make = setup
+    root, manifest = smoke_datasets
+    m = make("l2m", pool_size=5, loader=DatasetLoader(str(root), manifest.parent))
+    ctx, steps = m.ctx, 5
+    got = pretrain_backbone(ctx, "smoke", steps, "l2m")
+    cfg, B = ctx.train, ctx.train.batch_size
+    rng = np.random.default_rng([ctx.seed, 3])
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(ctx.seed)
+        model = DecisionTransformer(ctx.model)
+        torch.manual_seed(ctx.seed + 3_000_017)
+        opt = configure_optimizer(model.parameters(), cfg.lr, cfg.weight_decay)
+        for step in range(steps):
+            for g in opt.param_groups:
+                g["lr"] = cfg.lr * min(1.0, (step + 1) / cfg.warmup_steps)
+            pick = rng.choice(len(datas), size=B)
+            batch = concat_batches(
+                [sample_windows(datas[i], int((pick == i).sum()), ctx.model.context, ctx.dims, ctx.norm, rng) for i in np.unique(pick)]
+            )
+            pred, _ = model(batch.states, batch.actions, batch.rtg, batch.timesteps)
+            loss = dt_loss(pred, batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+    assert got.record["weights_sha256"] == state_sha256(model.state_dict())
+    assert got.record["steps"] == steps and got.cache == "off"

@@ -192,3 +192,27 @@ def test_mixed_cross_domain_sequence_runs_end_to_end(tmp_path, minari_root):
     assert result.method.config["model"]["state_dim"] == max(len(get_task(t).obs_descriptions["space"]) for t in tasks)
     assert {get_task(t).domain for t in tasks} >= {"metaworld", "classic"}
     assert all(d["in_manifest"] for d in result.datasets)
+
+
+def test_damaged_inputs_are_one_line_errors(smoke_datasets, tmp_path):
+    """A truncated HDF5 (even with --allow-dataset-mismatch) and a checkpoint without the method's state."""
+    import shutil
+
+    import torch
+
+    root, manifest = smoke_datasets
+    copy = tmp_path / "root"
+    shutil.copytree(root, copy)
+    hdf5 = copy / "llit/metaworld/faucet-close-v3/expert-v0/data/main_data.hdf5"
+    hdf5.write_bytes(hdf5.read_bytes()[: hdf5.stat().st_size // 3])
+    res = run_cli(_run_args(tmp_path / "runs", manifest.parent, "--method", "finetune", "--allow-dataset-mismatch"), copy)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1 and f"{hdf5}: unreadable HDF5" in lines[0] and "--overwrite" in lines[0], res.stderr
+    cfg = _cfg(smoke_datasets, tmp_path / "ck", "finetune", max_steps=20)
+    run(cfg)
+    ckpt = cfg.run_dir() / "checkpoint.pt"
+    state = torch.load(ckpt, weights_only=False)
+    del state["method"]
+    torch.save(state, ckpt)
+    res = run_cli(_run_args(cfg.out, manifest.parent, "--method", "finetune"), root)
+    assert res.returncode == 2 and f"checkpoint {ckpt} lacks the method's state" in res.stderr and len(res.stderr.strip().splitlines()) == 1

@@ -27,6 +27,7 @@ import contextlib
 import hashlib
 import json
 import math
+import sys
 import tempfile
 from datetime import datetime, timezone
 from pathlib import Path
@@ -135,7 +136,8 @@ def verify(
     per_seed = []
     folder = contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory()
     with folder as tmp:
-        for seed in seeds:
+        for k, seed in enumerate(seeds, 1):
+            print(f"verify: rerunning seed {seed} ({k} of {len(seeds)})", file=sys.stderr, flush=True)
             recorded = Result.from_dict(docs[seed])
             fresh, fresh_path = _rerun(recorded, str(Path(tmp) / f"seed{seed}"), root, manifest_dir, resume=bool(keep))
             a, b = np.asarray(recorded.success_matrix.success), np.asarray(fresh.success_matrix.success)
