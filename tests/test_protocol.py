@@ -74,6 +74,7 @@ def test_same_seed_same_matrix_and_resume_matches_uninterrupted(smoke_datasets, 
     assert isinstance(stopped, Stopped) and stopped.stopped_at == 60
     resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc"))
     assert resumed.success_matrix == a.success_matrix and resumed.returns_matrix == a.returns_matrix
+    assert resumed.code_revisions is None  # resumed on the code that started it: one revision, `git_revision`
 
 
 def _run_args(out, manifest_dir, *extra: str) -> list[str]:

@@ -21,6 +21,7 @@ from ..data.windows import Batch, sample_windows
 from ..models.dt import DecisionTransformer, DTConfig, configure_optimizer, dt_loss, predicted_actions
 from .config import MethodConfig
 from .context import RunContext
+from .train_config import TrainConfig
 
 
 def bf16_supported() -> bool:
@@ -30,6 +31,11 @@ def bf16_supported() -> bool:
     except OSError:
         return False
     return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+def amp_enabled(train: TrainConfig) -> bool:
+    """Whether training runs under bf16 autocast: `amp` on, or auto where the CPU has bf16 units."""
+    return train.amp == "on" or (train.amp == "auto" and bf16_supported())
 
 
 class Method:
@@ -54,7 +60,7 @@ class Method:
         self.task = -1
         self.steps_in_task = 0
         self.task_steps = 0
-        self.use_amp = self.train_cfg.amp == "on" or (self.train_cfg.amp == "auto" and bf16_supported())
+        self.use_amp = amp_enabled(self.train_cfg)
         self.optimizer = self.make_optimizer()
 
     def model_config(self, ctx: RunContext) -> DTConfig:

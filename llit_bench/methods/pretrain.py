@@ -29,7 +29,7 @@ from ..data.windows import Batch, concat_batches, sample_windows
 from ..errors import LlitError
 from ..provenance import atomic_torch_save, stable_hash, state_sha256
 from ..tasks import get_sequence, get_task
-from .base import Method, bf16_supported
+from .base import Method, amp_enabled
 from .config import MethodConfig
 from .context import RunContext
 
@@ -101,13 +101,12 @@ def backbone_key(ctx: RunContext, record: dict[str, Any]) -> str:
     code = b"".join(p.relative_to(package).as_posix().encode() + p.read_bytes() for p in sorted(package.rglob("*.py")))
     norm = ctx.norm
     arrays = [norm.mean, norm.std] + [a for k in sorted(norm.by_domain) for a in norm.by_domain[k]]
-    amp = ctx.train.amp == "on" or (ctx.train.amp == "auto" and bf16_supported())
     what = {
         "seed": ctx.seed,
         "model": asdict(ctx.model),
         "dims": asdict(ctx.dims),
         "train": {k: getattr(ctx.train, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "batch_size")},
-        "bf16": bool(amp),
+        "bf16": amp_enabled(ctx.train),
         "pretrained_on": {k: record[k] for k in ("sequence", "steps", "datasets")},
         "norm": hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest(),
         "torch": torch.__version__,

@@ -80,6 +80,9 @@ class Result:
     command: str | None
     run_config: dict[str, Any]
     """what `llit-bench run` was given (method, sequence, protocol, seed, overrides as `extra`, …)"""
+    code_revisions: list[str | None] | None = None
+    """every code revision that trained part of the run, in order, when it was resumed on other code
+    (absent when one revision made all of it: then `git_revision` says which)"""
     unknown: dict[str, Any] = field(default_factory=dict, repr=False)
     """top-level keys this version does not know, kept so that a rewrite loses nothing"""
 
@@ -116,6 +119,7 @@ class Result:
             hardware=d["hardware"],
             command=d.get("command"),
             run_config=d["run_config"],
+            code_revisions=d.get("code_revisions"),
             unknown={k: v for k, v in d.items() if k not in known},
         )
 
@@ -138,6 +142,7 @@ class Result:
             "hardware": self.hardware,
             "command": self.command,
             "run_config": self.run_config,
+            "code_revisions": self.code_revisions,
         }
         return _drop_none(out, keep=("git_revision",)) | self.unknown
 

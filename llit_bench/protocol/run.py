@@ -120,6 +120,8 @@ class Progress:
     train_seconds: float = 0.0
     eval_seconds: float = 0.0
     task_setup_seconds: float = 0.0
+    revisions: list[str | None] = field(default_factory=list)
+    """the code revision of each process that trained part of the run (a new one on resume)"""
 
 
 def check_config(cfg: RunConfig) -> MethodConfig:
@@ -340,6 +342,7 @@ def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Re
         hardware=hardware(),
         command=command_line(),
         run_config={k: v for k, v in asdict(cfg).items() if k != "progress"},
+        code_revisions=progress.revisions if len(progress.revisions) > 1 else None,
     )
     return Result.from_json(result.to_json())  # JSON types throughout (tuples become lists), as the file holds
 
@@ -368,7 +371,10 @@ def run(cfg: RunConfig) -> Result | Stopped:
     progress = load_checkpoint(prepared)
     if progress is not None and cfg.progress:
         print(f"resuming {prepared.run_dir} at task {progress.task}, step {progress.step}", file=sys.stderr)
-    finished = train_and_evaluate(prepared, progress or Progress())
+    progress = progress or Progress()
+    if not progress.revisions or progress.revisions[-1] != git_revision():
+        progress.revisions.append(git_revision())
+    finished = train_and_evaluate(prepared, progress)
     if isinstance(finished, Stopped):
         return finished
     result = make_result(prepared, finished, time.perf_counter() - t_start)
