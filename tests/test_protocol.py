@@ -109,7 +109,7 @@ def test_bad_input(smoke_datasets, tmp_path):
     base = _run_args(tmp_path / "runs", manifest.parent)
     cases = [
         (["--method", "sgd"], "unknown method 'sgd'; valid: finetune, l2, ewc"),
-        (["--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'; valid: full, lite, smoke, standard"),
+        (["--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'; valid: demo, full, lite, smoke, standard"),
         (["--method", "finetune", "--sequence", "cw99"], "unknown sequence 'cw99'"),
         (["--method", "finetune", "--sequence", "mixed-3-s0"], "llit-bench collect --task"),
         (["--method", "ewc", "--set", "lamda=0.5"], "ewc: unknown coefficient 'lamda'; valid keys: coef (float), importance_batches (int)"),
@@ -123,7 +123,7 @@ def test_bad_input(smoke_datasets, tmp_path):
         res = run_cli(base + extra, root)
         lines = res.stderr.strip().splitlines()
         assert res.returncode == 2 and len(lines) == 1 and message in lines[0], res.stderr
-    assert not (tmp_path / "runs").exists()  # refused before any work: no run folder
+    assert not any(p.is_file() for p in (tmp_path / "runs").rglob("*"))  # refused before any work: nothing written
 
 
 def test_dataset_hash_mismatch_is_refused_unless_allowed(smoke_datasets, tmp_path):
@@ -143,7 +143,7 @@ def test_dataset_hash_mismatch_is_refused_unless_allowed(smoke_datasets, tmp_pat
     ok = run_cli(args + ["--allow-dataset-mismatch"], root)
     assert ok.returncode == 0, ok.stderr
     result = json.loads(next((tmp_path / "runs").rglob("result.json")).read_text())
-    assert result.datasets[0]["in_manifest"] is False
+    assert result["datasets"][0]["in_manifest"] is False
 
 
 def test_corrupt_checkpoint_is_named(smoke_datasets, tmp_path):

@@ -144,12 +144,13 @@ def post(url: str, body: bytes, headers: dict[str, str], timeout: float, max_byt
     cls = http.client.HTTPSConnection if parts.scheme == "https" else http.client.HTTPConnection
     conn = cls(parts.hostname, parts.port, timeout=timeout)
     expired = threading.Event()
+    sockets = []  # the connection hands its socket to the response on "Connection: close": keep our own reference
 
     def expire() -> None:
         expired.set()
-        if conn.sock is not None:
+        for sock in sockets:
             try:
-                conn.sock.shutdown(socket.SHUT_RDWR)  # wakes the blocked recv
+                sock.shutdown(socket.SHUT_RDWR)  # wakes the blocked recv
             except OSError:
                 pass
 
@@ -157,6 +158,8 @@ def post(url: str, body: bytes, headers: dict[str, str], timeout: float, max_byt
     watchdog.daemon = True
     watchdog.start()
     try:
+        conn.connect()
+        sockets.append(conn.sock)
         path = parts.path + (f"?{parts.query}" if parts.query else "")
         conn.request("POST", path, body=body, headers=headers)
         resp = conn.getresponse()
