@@ -192,9 +192,9 @@ def _cmd_methods(args: argparse.Namespace) -> int:
         return 0
     for name in METHODS:
         cls = method_class(name)
-        flags = ", ".join(f for f, on in (("task-aware", cls.task_aware), ("joint", cls.joint)) if on)
         doc = (cls.__doc__ or sys.modules[cls.__module__].__doc__ or "").strip().splitlines()[0]
-        print(f"{name:10s} {('[' + flags + '] ') if flags else ''}{doc}")
+        print(f"{name:13s} [{cls.setting}] {doc}")
+    print("\nsetting: what a method receives at evaluation (llit at --set level=space: task-agnostic where every task's text is the same)")
     return 0
 
 

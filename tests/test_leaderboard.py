@@ -119,7 +119,7 @@ def test_build_is_deterministic_and_sorted_by_P(submission, tmp_path):
         assert a.read_bytes() == b.read_bytes(), a.name
     md = first[0].read_text()
     rows = [ln for ln in md.splitlines() if ln.startswith("| ") and not ln.startswith("| method")]
-    assert rows[0].startswith("| fake-better | 1.000 ± 0.000 [1.000, 1.000]") and rows[1].startswith("| finetune |")
+    assert rows[0].startswith("| fake-better | task-agnostic | 1.000 ± 0.000 [1.000, 1.000]") and rows[1].startswith("| finetune |")
     assert "0,1,2" in rows[1]
 
 
@@ -139,7 +139,7 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     def verified_cell(doc, records=records) -> str:
         _write(subs, doc, "finetune.json")
         md = build(subs, tmp_path / "board", manifests, records=records)[0].read_text()
-        return next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")[7]
+        return next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")[8]
 
     assert verified_cell(sub) == "3/3 exact" and verified_cell(sub, records=None) == "no"
     edited = copy.deepcopy(sub)
@@ -183,7 +183,7 @@ def test_free_text_renders_as_plain_text_in_both_boards(submission, tmp_path):
     md, page = md_path.read_text(), html_path.read_text()
     row = next(ln for ln in md.splitlines() if ln.startswith("| finetune |"))
     assert "<script>" not in md and "<img" not in md and "&lt;script&gt;" in row
-    assert row.count(" | ") == 9  # ten cells: every pipe in the text is escaped, none splits a cell
+    assert row.count(" | ") == 10  # eleven cells: every pipe in the text is escaped, none splits a cell
     assert "<script>" not in page and "<img" not in page and "&lt;img src=x onerror=alert(1)&gt;|cpu" in page
 
 
@@ -272,7 +272,7 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
     without = build(subs, tmp_path / "without", manifests)[0].read_text()
     row = lambda md: next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")  # noqa: E731
     expected = np.mean([forward_transfer_of(Result.from_dict(r), table) for r in sub["runs"]])
-    assert row(with_refs)[4].startswith(f"{expected:.3f} ± ") and row(without)[4] == "–"
+    assert row(with_refs)[5].startswith(f"{expected:.3f} ± ") and row(without)[5] == "–"
     # a reference that is not a single-task run is refused by path
     _write(refs, run, "c.json")
     with pytest.raises(LlitError, match=r"c\.json: a forward-transfer reference is a single-task run"):

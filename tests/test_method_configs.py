@@ -98,3 +98,22 @@ def test_a_method_is_one_file_and_one_registry_line(smoke_datasets, tmp_path, mo
     init = DecisionTransformer(DTConfig(**result.method.config["model"])).state_dict()
     trained = torch.load(cfg.run_dir() / "model.pt", weights_only=True)
     assert all(torch.equal(init[k], trained[k]) for k in init)
+
+
+def test_older_results_get_the_setting_their_record_implies():
+    from llit_bench.protocol.result import setting_of
+
+    subs = REPO / "leaderboards" / "submissions"
+    expected = {"finetune": "task-agnostic", "l2m": "task-agnostic", "agem": "task-agnostic", "packnet": "task-aware"}
+    expected |= {"multitask": "joint", "llit": "task-descriptor", "llit-human": "task-descriptor", "llit-no-lang": "task-descriptor"}
+    for name, setting in expected.items():
+        run_ = Result.from_dict(json.loads((subs / f"{name}-cw10-lite.json").read_text())["runs"][0])
+        assert run_.method.setting is None and setting_of(run_.method) == setting, name
+    # llit at the space level, every task with the same text: nothing about the task reaches it
+    run_ = Result.from_dict(json.loads((subs / "llit-cw10-lite.json").read_text())["runs"][0])
+    lang = run_.method.config["language"]
+    lang["level"] = "space"
+    assert setting_of(run_.method) == "task-descriptor"  # the texts still differ
+    for t in lang["tasks"].values():
+        t["content"], t["tips"] = "the same", "1. the same"
+    assert setting_of(run_.method) == "task-agnostic"

@@ -49,6 +49,10 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     assert Result.from_json((run_dir / "result.json").read_text()) == result  # the file holds exactly the returned result
     assert (run_dir / "success.png").stat().st_size > 1000 and (run_dir / "checkpoint.pt").exists()
     assert result.method.uses_language == method.startswith("llit")
+    expected = {"packnet": "task-aware", "multitask": "joint"}.get(
+        method, "task-descriptor" if method.startswith("llit") else "task-agnostic"
+    )
+    assert result.method.setting == expected  # at the task level llit is given the task's text
     if method == "l2m" or method.startswith("llit"):
         pu = result.method.diagnostics["pool_usage"]
         assert np.allclose(np.asarray(pu["selection"]).sum(1), 1.0, atol=2e-3) and (run_dir / "pool.png").stat().st_size > 1000

@@ -3,8 +3,10 @@ per sequence and protocol. Deterministic: the same submissions give the same byt
 
 Per metric: mean ± sample std over seeds, and a 90 % percentile-bootstrap interval of the mean
 (10 000 resamples of the seeds, numpy seed 0), as Continual World reports intervals. Rows are
-sorted by mean P; task-aware methods, joint (multitask) training and language use are marked,
-with the description level. "verified" counts the runs that have a verification record bound to
+grouped by setting (what a method receives at evaluation: task-agnostic, task-descriptor,
+task-aware, joint; `protocol.result.setting_of`) and ranked by mean P within it; language use is
+marked with its description level and source. Joint training has no task windows, so its F, G and
+FT are "–". "verified" counts the runs that have a verification record bound to
 their content as it is now (`verify.py`), never a field a submission sets about itself. Every text
 from a submission is escaped for Markdown and HTML; file names come from the registry's names.
 FT (forward transfer, Continual World's) is shown where every task of the sequence has a
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LlitError
-from ..protocol.result import Result
+from ..protocol.result import Result, setting_of
 from ..protocol.transfer import forward_transfer_of
 from ..provenance import atomic_write_text
 from .references import load_references
@@ -52,11 +54,10 @@ def summarise(sub: dict, references: dict | None = None, records: Path | None = 
     fts = [forward_transfer_of(r, references or {}) for r in runs]
     row["FT"] = _aggregate(fts) if all(ft is not None for ft in fts) else None
     first = runs[0].method
+    row["setting"] = setting_of(first)
+    if row["setting"] == "joint":  # no task of its own to forget, learn or transfer to
+        row["F"] = row["G"] = row["FT"] = None
     marks = []
-    if first.task_aware:
-        marks.append("task-aware")
-    if first.joint:
-        marks.append("joint")
     if first.uses_language:
         lang = first.config.get("language", {})
         sources = sorted({t["provenance"]["content"].get("backend", "?") for t in lang.get("tasks", {}).values()}) or ["?"]
@@ -91,6 +92,9 @@ def _fmt_ft(ft) -> str:
     return _fmt(*ft) if ft is not None else "–"
 
 
+SETTING_ORDER = ("task-agnostic", "task-descriptor", "task-aware", "joint")
+
+
 def _who(row: dict) -> str:
     return md(row["submitter"]) + (f" ({md(row['code'])})" if row["code"] else "")
 
@@ -104,29 +108,33 @@ def render_markdown(sequence: str, protocol: str, rows: list[dict]) -> str:
         "F: forgetting (lower is better); G: share of each task's budget until two consecutive evaluations reach 0.9 (lower is better).",
         "FT: forward transfer against single-task reference runs in `leaderboards/references/` (higher is better; – where a task has none, or for joint training);",
         "FT is Continual World's (AUC − AUC^b) / (1 − AUC^b): unbounded below when a reference's AUC^b is near 1, so compare it between methods, not to 0.",
+        "Rows are ranked by P within a setting, what a method receives at evaluation: task-agnostic (observations only), task-descriptor",
+        "(text that names the task or its objects), task-aware (the task index), joint (trained on every task at once; F, G and FT are –).",
+        "verified: runs with a verification record bound to their content (`leaderboards/verifications/`).",
         "",
-        "| method | P | F | G | FT | seeds | marks | verified | hardware | submitter |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| method | setting | P | F | G | FT | seeds | marks | verified | hardware | submitter |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         seeds = ",".join(str(s) for s in r["seeds"])
         lines.append(
-            f"| {md(r['method'])} | {_fmt(*r['P'])} | {_fmt(*r['F'])} | {_fmt(*r['G'])} | {_fmt_ft(r['FT'])} | {seeds} | {md(r['marks'])} | {r['verified']} | {md(r['hardware'])} | {_who(r)} |"
+            f"| {md(r['method'])} | {r['setting']} | {_fmt(*r['P'])} | {_fmt_ft(r['F'])} | {_fmt_ft(r['G'])} | {_fmt_ft(r['FT'])} | {seeds} | {md(r['marks'])} | {r['verified']} | {md(r['hardware'])} | {_who(r)} |"
         )
     return "\n".join(lines) + "\n"
 
 
 def render_html(sequence: str, protocol: str, rows: list[dict]) -> str:
-    head = "".join(f"<th>{h}</th>" for h in ("method", "P", "F", "G", "FT", "seeds", "marks", "verified", "hardware"))
+    head = "".join(f"<th>{h}</th>" for h in ("method", "setting", "P", "F", "G", "FT", "seeds", "marks", "verified", "hardware"))
     body = "".join(
         "<tr>"
         + "".join(
             f"<td>{html.escape(str(x))}</td>"
             for x in (
                 r["method"],
+                r["setting"],
                 _fmt(*r["P"]),
-                _fmt(*r["F"]),
-                _fmt(*r["G"]),
+                _fmt_ft(r["F"]),
+                _fmt_ft(r["G"]),
                 _fmt_ft(r["FT"]),
                 ",".join(map(str, r["seeds"])),
                 r["marks"],
@@ -191,7 +199,7 @@ def build(
     written = []
     out.mkdir(parents=True, exist_ok=True)
     for (sequence, protocol), rows in sorted(groups.items()):
-        rows.sort(key=lambda r: (-r["P"][0], r["method"]))
+        rows.sort(key=lambda r: (SETTING_ORDER.index(r["setting"]), -r["P"][0], r["method"]))
         stem = out / f"{sequence}-{protocol}"
         atomic_write_text(stem.with_suffix(".md"), render_markdown(sequence, protocol, rows))
         plot_curves(sequence, protocol, rows, stem.with_suffix(".png"))

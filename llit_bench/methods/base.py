@@ -33,6 +33,12 @@ def bf16_supported() -> bool:
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
+# What a method receives at evaluation, besides the observation history:
+# task-agnostic: nothing; task-descriptor: text that names the task or its objects;
+# task-aware: the task index; joint: it trained on every task's data at once.
+SETTINGS = ("task-agnostic", "task-descriptor", "task-aware", "joint")
+
+
 def amp_enabled(train: TrainConfig) -> bool:
     """Whether training runs under bf16 autocast: `amp` on, or auto where the CPU has bf16 units."""
     return train.amp == "on" or (train.amp == "auto" and bf16_supported())
@@ -43,6 +49,8 @@ class Method:
 
     name = "finetune"
     Config: type[MethodConfig] = MethodConfig
+    setting = "task-agnostic"
+    """what it receives at evaluation (SETTINGS); the board ranks within a setting"""
     task_aware = False
     joint = False  # sees every task's data from the start (multitask)
     uses_language = False  # receives, with each observation, the text of its task's descriptions (LLIT)
@@ -84,6 +92,10 @@ class Method:
     def eval_shaping(self):
         """A return-to-go shaping for evaluation (see `evaluate`), or None."""
         return None
+
+    def evaluation_setting(self) -> str:
+        """The setting of this run (LLIT's depends on its description level and the sequence)."""
+        return self.setting
 
     def diagnostics(self) -> dict[str, Any]:
         """Method-specific measurements for the result file (e.g. LLIT's ARM quality per task)."""

@@ -3,9 +3,10 @@
 What LLIT knows beyond the observation window: the text descriptions of the task's observation
 and action dimensions (Des_O, Des_A, at the run's `level`), from which the LLM's task content and
 tips were inferred (`llit_bench/language`). At evaluation it receives the index of the evaluated
-task only to look up that text (`uses_language`); the result marks it. At the `task` level the
-descriptions name the task's objects, so they identify the task; at the `space` level every
-Meta-World task has the same text, so language cannot tell them apart.
+task only to look up that text (`uses_language`). At the `task` level the descriptions name the
+task's objects, so they identify the task: the setting is task-descriptor. At the `space` level
+every Meta-World task has the same text, so the text tells nothing: task-agnostic, as long as
+every task of the sequence gets the same text (a mixed sequence's domains do not).
 
 - Query (Eq. 4 with language): [q_s / |q_s| ; α e_tn], q_s the L2M state query, e_tn the unit
   sentence embedding of the task content.
@@ -86,6 +87,7 @@ class LLITNoLangConfig(LLITConfig):
 class LLIT(L2M):
     name = "llit"
     uses_language = True
+    setting = "task-descriptor"
     Config = LLITConfig
 
     def build(self):
@@ -94,6 +96,10 @@ class LLIT(L2M):
         self.arm_report: list[dict] = []
         self.seen: list[int] = []
         self.arm_mem: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # task -> (states (n, S), rtg (n,))
+
+    def evaluation_setting(self) -> str:
+        texts = {(lang.content, lang.tips) for lang in self.language}
+        return "task-agnostic" if self.cfg.level == "space" and len(texts) == 1 else "task-descriptor"
 
     def query_dim(self) -> int:
         return self.model_cfg.n_embd + (384 if self.cfg.query_language else 0)

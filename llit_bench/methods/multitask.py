@@ -20,6 +20,7 @@ class Multitask(Method):
     name = "multitask"
     joint = True
     task_aware = True
+    setting = "joint"
 
     def model_config(self, ctx):
         return dataclasses.replace(ctx.model, n_tasks=max(1, ctx.n_tasks))

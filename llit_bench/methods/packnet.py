@@ -27,6 +27,7 @@ class PackNetConfig(MethodConfig):
 class PackNet(Method):
     name = "packnet"
     task_aware = True
+    setting = "task-aware"
     Config = PackNetConfig
 
     def build(self):

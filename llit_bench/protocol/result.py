@@ -31,7 +31,26 @@ class MethodRecord:
     task_aware: bool
     joint: bool
     uses_language: bool | None = None
+    setting: str | None = None
+    """what the method received at evaluation (task-agnostic, task-descriptor, task-aware, joint);
+    None in older results: `setting_of` derives it"""
     diagnostics: dict[str, Any] | None = None
+
+
+def setting_of(method: MethodRecord) -> str:
+    """The evaluation setting a run recorded, or for older results the one its record implies:
+    joint, task-aware, language at the task level (or differing text) task-descriptor, else task-agnostic."""
+    if method.setting:
+        return method.setting
+    if method.joint:
+        return "joint"
+    if method.task_aware:
+        return "task-aware"
+    if method.uses_language:
+        lang = method.config.get("language", {})
+        texts = {(t.get("content"), t.get("tips")) for t in lang.get("tasks", {}).values()}
+        return "task-agnostic" if lang.get("level") == "space" and len(texts) == 1 else "task-descriptor"
+    return "task-agnostic"
 
 
 @dataclass
@@ -103,7 +122,9 @@ class Result:
         m, p, s, sm = d["method"], d["protocol"], d["sequence"], d["success_matrix"]
         return cls(
             schema_version=d["schema_version"],
-            method=MethodRecord(m["name"], m["config"], m["task_aware"], m["joint"], m.get("uses_language"), m.get("diagnostics")),
+            method=MethodRecord(
+                m["name"], m["config"], m["task_aware"], m["joint"], m.get("uses_language"), m.get("setting"), m.get("diagnostics")
+            ),
             protocol=ProtocolRecord(p["id"], p["version"], p["spec"]),
             sequence=SequenceRecord(s["name"], list(s["tasks"])),
             datasets=d["datasets"],

@@ -316,7 +316,9 @@ def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Re
     in_manifest = run.manifest_hashes
     result = Result(
         schema_version=RESULT_SCHEMA_VERSION,
-        method=MethodRecord(cfg.method, method.config(), cls.task_aware, cls.joint, cls.uses_language, method.diagnostics()),
+        method=MethodRecord(
+            cfg.method, method.config(), cls.task_aware, cls.joint, cls.uses_language, method.evaluation_setting(), method.diagnostics()
+        ),
         protocol=ProtocolRecord(proto.id, proto.version, proto.to_dict()),
         sequence=SequenceRecord(cfg.sequence, run.tasks),
         datasets=[
