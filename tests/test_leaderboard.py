@@ -211,7 +211,14 @@ def test_committed_boards_rebuild_byte_for_byte(tmp_path):
     subs = repo / "leaderboards" / "submissions"
     if not any(subs.glob("*.json")):
         pytest.skip("no committed submissions")
-    written = build(subs, tmp_path, repo / "datasets", html_page=True, references=repo / "leaderboards" / "references")
+    written = build(
+        subs,
+        tmp_path,
+        repo / "datasets",
+        html_page=True,
+        references=repo / "leaderboards" / "references",
+        records=repo / "leaderboards" / "verifications",
+    )
     assert written
     for path in written:
         committed = repo / "leaderboards" / path.name
