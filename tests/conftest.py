@@ -44,9 +44,9 @@ def smoke_datasets(tmp_path_factory):
     return root, manifests / "smoke.json"
 
 
-def run_cli(args: list[str], root: Path, timeout: float = 300, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    """Run the real `llit-bench` entry point in a subprocess with its own Minari root."""
+def run_cli(args: list[str], root: Path, timeout: float = 300, cwd: Path = REPO, python: bool = False) -> subprocess.CompletedProcess:
+    """Run the real `llit-bench` entry point in a subprocess with its own Minari root (`python`: run
+    `python ARGS` instead, e.g. `-c` and a script that calls the entry point)."""
     env = {**os.environ, "MINARI_DATASETS_PATH": str(root), "PYTHONPATH": str(REPO)}
-    return subprocess.run(
-        [sys.executable, "-m", "llit_bench.cli", *args], capture_output=True, text=True, env=env, timeout=timeout, cwd=cwd
-    )
+    command = [sys.executable, *args] if python else [sys.executable, "-m", "llit_bench.cli", *args]
+    return subprocess.run(command, capture_output=True, text=True, env=env, timeout=timeout, cwd=cwd)

@@ -10,6 +10,22 @@ from pathlib import Path
 from .conftest import REPO, run_cli
 
 SUB = REPO / "leaderboards" / "submissions" / "finetune-smoke-smoke.json"
+DRIVER = """
+import contextlib, io, json, sys, traceback
+from llit_bench.cli import main
+out = []
+for args in json.load(open(sys.argv[1])):
+    err, std, tb = io.StringIO(), io.StringIO(), None
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
+        try:
+            code = main(args)
+        except SystemExit as e:
+            code = e.code
+        except BaseException:
+            code, tb = 1, traceback.format_exc()
+    out.append({"code": code, "stderr": err.getvalue(), "stdout": std.getvalue(), "traceback": tb})
+print(json.dumps(out))
+"""
 
 
 def _files(*roots: Path) -> dict[str, tuple[int, int]]:
@@ -119,13 +135,17 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
         (["experts", "--sequence", "cw99"], "unknown sequence 'cw99'"),
     ]
     before = _files(work, root, tmp_path / "subs-traversal")
-    for args, message in cases:
-        res = run_cli(args, root, cwd=work)
-        lines = res.stderr.strip().splitlines()
-        where = f"llit-bench {' '.join(args)}: exit {res.returncode}, stderr {res.stderr[-400:]!r}"
-        assert res.returncode != 0, where
-        assert "Traceback" not in res.stderr and len(lines) <= 1, where  # one line (validate reports on stdout)
-        assert message in res.stderr or message in res.stdout, where
+    # one process runs the real entry point on every case (the imports are paid once); an exception
+    # that escapes `main` is what a user would see as a traceback, and is reported as one
+    (tmp_path / "cases.json").write_text(json.dumps([args for args, _ in cases]))
+    res = run_cli(["-c", DRIVER, str(tmp_path / "cases.json")], root, cwd=work, python=True)
+    assert res.returncode == 0, res.stderr[-2000:]
+    for (args, message), out in zip(cases, json.loads(res.stdout.strip().splitlines()[-1])):
+        lines = out["stderr"].strip().splitlines()
+        where = f"llit-bench {' '.join(args)}: exit {out['code']}, stderr {out['stderr'][-400:]!r}"
+        assert out["code"] != 0 and out["traceback"] is None, where
+        assert len(lines) <= 1, where  # one line (validate reports its problems on stdout)
+        assert message in out["stderr"] or message in out["stdout"], where
     after = _files(work, root, tmp_path / "subs-traversal")
     changed = {p for p in set(before) | set(after) if before.get(p) != after.get(p)}
     assert all("/runs/" in p for p in changed), sorted(changed)  # only a run's own folder may appear

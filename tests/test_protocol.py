@@ -70,10 +70,9 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
             assert [r["after_task"] for r in arm] == [0, 1] and len(arm[1]["held_out_spearman"]) == 2
 
 
-def test_same_seed_same_matrix_and_resume_matches_uninterrupted(smoke_datasets, tmp_path):
+def test_resume_matches_uninterrupted(smoke_datasets, tmp_path):
+    # a rerun of the same seed giving the same matrix is what `leaderboard verify` checks (test_leaderboard)
     a = run(_cfg(smoke_datasets, tmp_path / "a", "ewc"))
-    b = run(_cfg(smoke_datasets, tmp_path / "b", "ewc"))
-    assert a.success_matrix == b.success_matrix and a.returns_matrix == b.returns_matrix
     stopped = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", max_steps=60))  # killed after task 0 and half of task 1
     assert isinstance(stopped, Stopped) and stopped.stopped_at == 60
     resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc"))
