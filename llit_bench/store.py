@@ -65,10 +65,6 @@ def read_metadata(dataset_id: str, root: str | os.PathLike | None = None) -> dic
     return json.loads((data_dir(dataset_id, root) / METADATA_FILE).read_text())
 
 
-def dataset_sha256(dataset_id: str, root: str | os.PathLike | None = None) -> str:
-    return sha256_file(data_dir(dataset_id, root) / DATA_FILE)
-
-
 def locate_dataset(card: TaskCard, quality: str, root: str | os.PathLike | None = None) -> str:
     """Id of the task's dataset; a clear error with the command to make it if it is missing."""
     did = dataset_id(card, quality)
@@ -119,10 +115,12 @@ def manifest_entries(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
         raise LlitError(f"manifest {path} is unreadable ({e.__class__.__name__}); restore it from the repository") from None
 
 
-def expected_sha256(sequence: str, did: str, manifest_dir: str | os.PathLike = DEFAULT_MANIFEST_DIR) -> str:
-    """The sha256 the manifest of `sequence` records for dataset `did`."""
+def expected_sha256(
+    sequence: str, did: str, manifest_dir: str | os.PathLike = DEFAULT_MANIFEST_DIR, entries: dict[str, dict[str, Any]] | None = None
+) -> str:
+    """The sha256 the manifest of `sequence` records for dataset `did` (`entries`: that manifest, already read)."""
     path = manifest_path(sequence, manifest_dir)
-    entries = manifest_entries(path)
+    entries = manifest_entries(path) if entries is None else entries
     if did not in entries:
         raise LlitError(f"{did} is not in {path} (the manifest of {sequence}); collect it with `llit-bench collect --sequence {sequence}`")
     return entries[did]["sha256"]

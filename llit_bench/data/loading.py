@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import LlitError
 from ..provenance import sha256_file
-from ..store import DATA_FILE, data_dir, expected_sha256, locate_dataset, manifest_path, read_metadata
+from ..store import DATA_FILE, data_dir, expected_sha256, locate_dataset, manifest_entries, manifest_path, read_metadata
 from ..tasks import TaskCard
 
 
@@ -125,14 +125,22 @@ class DatasetLoader:
     allow_mismatch: bool = False
     """use datasets whose sha256 differs from the manifest, or that no manifest lists (recorded in the result)"""
     loaded: dict[str, TaskData] = field(default_factory=dict, repr=False)
+    manifests: dict[str, dict] = field(default_factory=dict, repr=False)
+    """sequence -> its manifest's entries, each manifest read once"""
 
     def __call__(self, card: TaskCard, quality: str, sequence: str) -> TaskData:
         did = locate_dataset(card, quality, self.root)
         if did not in self.loaded:
-            expected = None if self.allow_mismatch else expected_sha256(sequence, did, self.manifest_dir)
+            expected = None if self.allow_mismatch else expected_sha256(sequence, did, self.manifest_dir, self.entries(sequence))
             manifest = manifest_path(sequence, self.manifest_dir)
             self.loaded[did] = load_task_data(card, did, self.root, expected_sha256=expected, manifest=manifest)
         return self.loaded[did]
+
+    def entries(self, sequence: str) -> dict:
+        """The entries of the manifest `sequence` is checked against (read once)."""
+        if sequence not in self.manifests:
+            self.manifests[sequence] = manifest_entries(manifest_path(sequence, self.manifest_dir))
+        return self.manifests[sequence]
 
     def by_id(self, dataset_id: str) -> TaskData:
         """A dataset this loader has read (checkpoints name datasets by id)."""

@@ -159,8 +159,7 @@ def verify(
                     **({"rerun": str(fresh_path)} if keep else {}),
                 }
             )
-    mean_dp = float(np.mean([s["dP"] for s in per_seed]))
-    mean_df = float(np.mean([s["dF"] for s in per_seed]))
+    mean_dp, mean_df = _mean_differences(per_seed)
     all_exact = all(s["exact"] for s in per_seed)
     record = {
         "submission": Path(path).name,
@@ -185,12 +184,16 @@ def verify(
     return record
 
 
+def _mean_differences(per_seed: list[dict[str, Any]]) -> tuple[float, float]:
+    """Mean ΔP and ΔF over the rerun seeds."""
+    return float(np.mean([s["dP"] for s in per_seed])), float(np.mean([s["dF"] for s in per_seed]))
+
+
 def passes(per_seed: list[dict[str, Any]], tol: dict[str, float], exact: bool = False) -> bool:
     """The rule of the module docstring over the per-seed comparisons (max_abs_diff, dP, dF, exact)."""
     if exact:
         return all(s["exact"] for s in per_seed)
-    mean_dp = float(np.mean([s["dP"] for s in per_seed]))
-    mean_df = float(np.mean([s["dF"] for s in per_seed]))
+    mean_dp, mean_df = _mean_differences(per_seed)
     entries = all(s["max_abs_diff"] <= tol["entry"] + 1e-9 for s in per_seed)
     return entries and abs(mean_dp) <= tol["P"] + 1e-9 and abs(mean_df) <= tol["F"] + 1e-9
 

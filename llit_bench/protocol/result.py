@@ -107,10 +107,6 @@ class Result:
 
     # -- what the code reads --------------------------------------------------------------------
     @property
-    def P(self) -> float:
-        return self.metrics["P"]
-
-    @property
     def identity(self) -> tuple[str, str, int]:
         """(sequence, protocol id, protocol version): what two results must share to be compared."""
         return self.sequence.name, self.protocol.id, self.protocol.version

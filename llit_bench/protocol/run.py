@@ -26,7 +26,6 @@ from ..eval.episodes import EvalEpisode
 from ..methods import Method, MethodConfig, RunContext, TrainConfig, method_class, method_config
 from ..models.dt import DTConfig
 from ..provenance import RUN_PACKAGES, atomic_torch_save, command_line, git_revision, hardware, package_versions
-from ..store import manifest_entries, manifest_path
 from ..tasks import get_sequence, get_task
 from .metrics import compute_metrics
 from .result import RESULT_SCHEMA_VERSION, MethodRecord, ProtocolRecord, Result, SequenceRecord, SuccessMatrix
@@ -87,8 +86,6 @@ class PreparedRun:
     dims: SequenceDims
     norm: StateNormalizer
     method: Method
-    config: MethodConfig
-    """the method's resolved config (what the result records and the checkpoint must match)"""
     episodes: list[EvalEpisode]
     eval_tasks: list[str]
     """each task once, in first-occurrence order (cw20 repeats tasks)"""
@@ -187,18 +184,17 @@ def prepare(cfg: RunConfig) -> PreparedRun:
         dims=dims,
         norm=norm,
         method=method,
-        config=method.cfg,
         episodes=evaluation_episodes(eval_tasks, proto.eval_episodes, proto.eval_seed, proto.horizon),
         eval_tasks=eval_tasks,
         position_of=[eval_tasks.index(t) for t in tasks],
-        manifest_hashes=_manifest_hashes(cfg),
+        manifest_hashes=_manifest_hashes(cfg, loader),
         timing=timing,
     )
 
 
-def _manifest_hashes(cfg: RunConfig) -> dict[str, str]:
+def _manifest_hashes(cfg: RunConfig, loader: DatasetLoader) -> dict[str, str]:
     try:
-        return {k: e["sha256"] for k, e in manifest_entries(manifest_path(cfg.sequence, cfg.manifest_dir)).items()}
+        return {k: e["sha256"] for k, e in loader.entries(cfg.sequence).items()}
     except LlitError:
         if cfg.allow_dataset_mismatch:
             return {}
@@ -214,7 +210,7 @@ def checkpoint_identity(run: PreparedRun) -> dict[str, Any]:
         "sequence": run.cfg.sequence,
         "protocol": [run.proto.id, run.proto.version],
         "seed": run.cfg.seed,
-        "config": run.config.to_dict(),
+        "config": run.method.cfg.to_dict(),  # the resolved config: what the result records
     }
 
 
