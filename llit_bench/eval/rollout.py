@@ -1,9 +1,4 @@
-"""Batched evaluation: environments live in worker processes; the policy sees the whole batch at once.
-
-Every episode of an evaluation starts at once and the envs step in lockstep, so all active
-episodes share the same step t and their context windows are one slice of a preallocated history.
-Finished episodes stop stepping; their rows keep being computed (cheaper than reshaping the batch).
-"""
+"""Batched evaluation: environments live in worker processes; the policy sees a whole round at once."""
 
 from __future__ import annotations
 
@@ -18,28 +13,23 @@ from ..tasks import get_task
 from .episodes import EvalEpisode
 
 
-def _worker(conn, episodes: list[EvalEpisode]) -> None:
+def _worker(conn, slots: list[tuple[str, int]]) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool
     from ..envs import make_env
 
-    envs = [make_env(get_task(e.task_id), e.horizon) for e in episodes]
-    cards = [get_task(e.task_id) for e in episodes]
+    envs = [make_env(get_task(task_id), horizon) for task_id, horizon in slots]
+    cards = [get_task(task_id) for task_id, _ in slots]
     while True:
         cmd, payload = conn.recv()
-        if cmd == "reset":
-            obs = [env.reset(seed=e.seed, options=e.options)[0] for env, e in zip(envs, episodes)]
-            conn.send(obs)
-        elif cmd == "step":
-            actions, active = payload
+        if cmd == "reset":  # [(slot, seed, options)]
+            conn.send([envs[k].reset(seed=seed, options=options)[0] for k, seed, options in payload])
+        elif cmd == "step":  # [(slot, action)]
             out = []
-            for i, (env, card) in enumerate(zip(envs, cards)):
-                if not active[i]:
-                    out.append(None)
-                    continue
-                a = int(actions[i]) if card.discrete_actions else actions[i]
-                obs, r, term, trunc, info = env.step(a)
+            for k, a in payload:
+                card = cards[k]
+                obs, r, term, trunc, info = envs[k].step(int(a) if card.discrete_actions else a)
                 out.append((obs, float(r), bool(term or trunc), bool(info.get(card.success.key, False))))
             conn.send(out)
         elif cmd == "close":
@@ -50,39 +40,62 @@ def _worker(conn, episodes: list[EvalEpisode]) -> None:
 
 
 class EnvPool:
-    """The evaluation envs of a run, split over worker processes; built once, reset per evaluation."""
+    """A fixed set of env *slots* (task, horizon), split over worker processes and built once.
 
-    def __init__(self, episodes: list[EvalEpisode], workers: int = 2):
-        self.episodes = episodes
+    An evaluation runs any list of episodes on them: a slot of task X runs one episode of X at a
+    time, reset with that episode's seed and goal, so the pool's size bounds memory (a Meta-World
+    env holds about 25 MB) while an evaluation may have more episodes than slots (`evaluate` runs
+    them in rounds). Which slot runs an episode does not change it: reset fixes everything."""
+
+    def __init__(self, slots: list[tuple[str, int]], workers: int = 2):
+        self.slots = list(slots)
         ctx = mp.get_context("spawn")
-        n = max(1, min(workers, len(episodes)))
-        # spread each task's episodes over the workers, so every worker gets a similar mix of env speeds
-        self.assign = [list(range(w, len(episodes), n)) for w in range(n)]
+        n = max(1, min(workers, len(self.slots)))
+        # slot k on worker k % n: each task's slots are spread over the workers
+        self.where = [(k % n, k // n) for k in range(len(self.slots))]
         self.conns, self.procs = [], []
-        for idx in self.assign:
+        for w in range(n):
             parent, child = ctx.Pipe()
-            p = ctx.Process(target=_worker, args=(child, [episodes[i] for i in idx]), daemon=True)
+            p = ctx.Process(target=_worker, args=(child, self.slots[w::n]), daemon=True)
             p.start()
             self.conns.append(parent)
             self.procs.append(p)
+        self.slots_of: dict[tuple[str, int], list[int]] = {}
+        for k, slot in enumerate(self.slots):
+            self.slots_of.setdefault(slot, []).append(k)
 
-    def reset(self) -> list[np.ndarray]:
-        for c in self.conns:
-            c.send(("reset", None))
-        obs: list = [None] * len(self.episodes)
-        for c, idx in zip(self.conns, self.assign):
-            for i, o in zip(idx, c.recv()):
-                obs[i] = o
-        return obs
+    @classmethod
+    def for_episodes(cls, episodes: list[EvalEpisode], per_task: int | None = None, workers: int = 2) -> EnvPool:
+        """Slots for `episodes`: one per episode, or at most `per_task` per task."""
+        counts: dict[tuple[str, int], int] = {}
+        for e in episodes:
+            counts[(e.task_id, e.horizon)] = counts.get((e.task_id, e.horizon), 0) + 1
+        slots = [key for key, c in counts.items() for _ in range(c if per_task is None else min(c, per_task))]
+        return cls(slots, workers)
 
-    def step(self, actions: np.ndarray, active: np.ndarray) -> list:
-        for c, idx in zip(self.conns, self.assign):
-            c.send(("step", (actions[idx], active[idx])))
-        out: list = [None] * len(self.episodes)
-        for c, idx in zip(self.conns, self.assign):
+    def _call(self, cmd: str, jobs: list[tuple]) -> list:
+        """Send each job (slot, *args) to its worker; the answers in the order of `jobs`."""
+        per_worker: list[list] = [[] for _ in self.conns]
+        order: list[list[int]] = [[] for _ in self.conns]
+        for i, (k, *args) in enumerate(jobs):
+            w, local = self.where[k]
+            per_worker[w].append((local, *args))
+            order[w].append(i)
+        for c, payload in zip(self.conns, per_worker):
+            c.send((cmd, payload))
+        out: list = [None] * len(jobs)
+        for c, idx in zip(self.conns, order):
             for i, o in zip(idx, c.recv()):
                 out[i] = o
         return out
+
+    def reset(self, jobs: list[tuple[int, int, dict | None]]) -> list[np.ndarray]:
+        """Reset slot k with (seed, options) for each (k, seed, options); the first observations."""
+        return self._call("reset", jobs)
+
+    def step(self, jobs: list[tuple[int, np.ndarray]]) -> list[tuple]:
+        """Step slot k with its action for each (k, action); (obs, reward, done, success flag) each."""
+        return self._call("step", jobs)
 
     def close(self) -> None:
         for c, p in zip(self.conns, self.procs):
@@ -96,13 +109,49 @@ class EnvPool:
                 p.terminate()
 
 
+def rounds(pool: EnvPool, episodes: list[EvalEpisode]) -> list[list[tuple[int, int]]]:
+    """Split episodes into rounds that fit the pool: [(episode position, slot)] per round.
+
+    Tasks are interleaved (the first episode of every task, then the second, ...) so that a round
+    holds as many tasks as it can and the batch stays wide. Within a round the rows keep the order
+    of `episodes`."""
+    by_task: dict[tuple[str, int], list[int]] = {}
+    for i, e in enumerate(episodes):
+        by_task.setdefault((e.task_id, e.horizon), []).append(i)
+    for key in by_task:
+        if key not in pool.slots_of:
+            raise ValueError(f"the evaluation pool has no env for {key[0]} (horizon {key[1]})")
+    order = [lst[j] for j in range(max(map(len, by_task.values()))) for lst in by_task.values() if j < len(lst)]
+    out: list[list[tuple[int, int]]] = []
+    used: dict[tuple[str, int], int] = {}
+    for i in order:
+        key = (episodes[i].task_id, episodes[i].horizon)
+        if not out or used.get(key, 0) == len(pool.slots_of[key]):
+            out.append([])
+            used = {}
+        out[-1].append((i, pool.slots_of[key][used.get(key, 0)]))
+        used[key] = used.get(key, 0) + 1
+    return [sorted(r) for r in out]  # rows in the order given: one round is the batch it always was
+
+
 @dataclass
 class EvalResult:
-    success: np.ndarray  # (n_tasks,) success rate per task
-    returns: np.ndarray  # (n_tasks,) mean raw return per task
-    episode_success: np.ndarray  # (n_episodes,)
+    episode_success: np.ndarray  # (N,) bool, in the order of the episodes given
+    episode_return: np.ndarray  # (N,) raw return
+    task_index: np.ndarray  # (N,) evaluation-task index of each episode
+    routing: np.ndarray | None  # (N, M) steps of each episode on each pool key; None without a pool
     env_steps: int
     seconds: float
+
+    def per_task(self, n_tasks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(success rate, mean return, episodes) per evaluation task; NaN where a task had no episode."""
+        s, r, n = np.full(n_tasks, np.nan), np.full(n_tasks, np.nan), np.zeros(n_tasks, dtype=int)
+        for k in range(n_tasks):
+            sel = self.task_index == k
+            n[k] = int(sel.sum())
+            if n[k]:
+                s[k], r[k] = self.episode_success[sel].mean(), self.episode_return[sel].mean()
+        return s, r, n
 
 
 # policy(states, actions, rtg, timesteps, pos, act_mask, discrete, task_index) -> (N, A) actions
@@ -113,17 +162,52 @@ Policy = Callable[..., torch.Tensor]
 Shaping = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 
 
+# selected() -> (N,) pool key each row of the last policy call used, or None (no pool)
+Selected = Callable[[], torch.Tensor | None]
+
+
 def evaluate(
-    pool: EnvPool, policy: Policy, dims, norm, K: int, target_return: float, n_tasks: int, shaping: Shaping | None = None
+    pool: EnvPool,
+    episodes: list[EvalEpisode],
+    policy: Policy,
+    dims,
+    norm,
+    K: int,
+    target_return: float,
+    shaping: Shaping | None = None,
+    selected: Selected | None = None,
+    pool_size: int = 0,
 ) -> EvalResult:
-    """Run every episode of the pool once with `policy`; success per task as the cards define it.
+    """Run `episodes` once with `policy`, in as many rounds as the pool's slots need; success as the
+    cards define it.
 
     With `shaping` (a method that trained on shaped returns-to-go, e.g. LLIT's ARM potential), the
-    return-to-go is decremented by the shaped reward r/scale + shaping(s_t, s_t+1), as in training."""
+    return-to-go is decremented by the shaped reward r/scale + shaping(s_t, s_t+1), as in training.
+    With `selected` (a pool method), the key every active episode used at every step is counted."""
     import time
 
     t0 = time.perf_counter()
-    eps = pool.episodes
+    N = len(episodes)
+    success, ret = np.zeros(N, dtype=bool), np.zeros(N)
+    routing = np.zeros((N, pool_size), dtype=np.int64) if selected is not None else None
+    steps = 0
+    for batch in rounds(pool, episodes):
+        idx = [i for i, _ in batch]
+        s, r, n, keys = _rollout(
+            pool, [episodes[i] for i in idx], [k for _, k in batch], policy, dims, norm, K, target_return, shaping, selected, pool_size
+        )
+        success[idx], ret[idx] = s, r
+        if routing is not None:
+            routing[idx] = keys
+        steps += n
+    task_index = np.array([e.task_index for e in episodes], dtype=int)
+    return EvalResult(success, ret, task_index, routing, steps, time.perf_counter() - t0)
+
+
+def _rollout(pool, eps, slots, policy, dims, norm, K, target_return, shaping, selected, pool_size):
+    """One round: every episode starts at once and the envs step in lockstep, so all active episodes
+    share the same step t and their context windows are one slice of a preallocated history.
+    Finished episodes stop stepping; their rows keep being computed (cheaper than reshaping the batch)."""
     N, H = len(eps), max(e.horizon for e in eps)
     cards = [get_task(e.task_id) for e in eps]
     S, A = dims.obs_dim, dims.act_dim
@@ -140,13 +224,14 @@ def evaluate(
     scale = np.array([c.reward_scale for c in cards], dtype=np.float32)
     task_index = torch.tensor([e.task_index for e in eps])
     horizon = np.array([e.horizon for e in eps])
+    keys = np.zeros((N, pool_size), dtype=np.int64)
 
     def put_obs(t, obs_list, rows):
         for i in rows:
             o = norm(np.asarray(obs_list[i], dtype=np.float32), cards[i].domain)
             states[i, t, : len(o)] = torch.from_numpy(o)
 
-    obs = pool.reset()
+    obs = pool.reset([(k, e.seed, e.options) for k, e in zip(slots, eps)])
     put_obs(0, obs, range(N))
     rtg[:, 0, 0] = target_return
     active = np.ones(N, dtype=bool)
@@ -166,17 +251,18 @@ def evaluate(
                 discrete,
                 task_index,
             )
+        if selected is not None:
+            chosen = selected()
+            if chosen is not None:
+                rows = np.flatnonzero(active)
+                np.add.at(keys, (rows, chosen.numpy()[rows]), 1)
         actions[:, t] = a
         a_np = a.float().numpy()
-        act_list = np.empty(N, dtype=object)
-        for i in range(N):  # discrete: the one-hot's index; continuous: the task's own dims
-            act_list[i] = int(a_np[i].argmax()) if is_discrete[i] else a_np[i, : act_dims[i]]
-        out = pool.step(act_list, active)
+        live = np.flatnonzero(active)
+        # discrete: the one-hot's index; continuous: the task's own dims
+        out = pool.step([(slots[i], int(a_np[i].argmax()) if is_discrete[i] else a_np[i, : act_dims[i]]) for i in live])
         rows = []
-        for i, o in enumerate(out):
-            if o is None:
-                continue
-            ob, r, done, succ = o
+        for i, (ob, r, done, succ) in zip(live, out):
             steps += 1
             ret[i] += r
             success[i] |= succ
@@ -196,10 +282,4 @@ def evaluate(
         if not active.any():
             break
     success = np.array([c.success.judge(seen, r) for c, seen, r in zip(cards, success, ret)])
-    per_task_s = np.zeros(n_tasks)
-    per_task_r = np.zeros(n_tasks)
-    for k in range(n_tasks):
-        sel = task_index.numpy() == k
-        per_task_s[k] = success[sel].mean() if sel.any() else np.nan
-        per_task_r[k] = ret[sel].mean() if sel.any() else np.nan
-    return EvalResult(per_task_s, per_task_r, success, steps, time.perf_counter() - t0)
+    return success, ret, steps, keys

@@ -101,6 +101,18 @@ class Method:
         """Method-specific measurements for the result file (e.g. LLIT's ARM quality per task)."""
         return {}
 
+    # -- routing (pool methods; the protocol records it, `protocol/routing.py`) ------------------
+    pool_size: int = 0
+    """keys in the method's pool; 0: no pool, no routing diagnostics"""
+
+    def selected_keys(self) -> torch.Tensor | None:
+        """(N,) the key each row of the last evaluation call used."""
+        return None
+
+    def train_routing(self) -> np.ndarray | None:
+        """(T, M) how often each sequence position's training batches selected each key."""
+        return None
+
     def train_step(self) -> float:
         self.model.train()
         lr = self.train_cfg.lr * min(1.0, (self.steps_in_task + 1) / max(1, self.train_cfg.warmup_steps))

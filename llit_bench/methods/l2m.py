@@ -72,7 +72,19 @@ class L2M(Method):
         self.pretrained_on = None
         self.backbone_cache = None
         self.sequence_datas = []  # set by begin_sequence, for the pool-usage diagnostics only
+        self.routing_counts = torch.zeros(self.ctx.n_tasks, self.cfg.pool_size, dtype=torch.long)  # (T, M) training selections
         self._set_frozen(self.cfg.backbone == "pretrain")
+
+    # -- routing diagnostics --------------------------------------------------------------------
+    @property
+    def pool_size(self) -> int:
+        return self.pool.size
+
+    def selected_keys(self):
+        return self.last_selection
+
+    def train_routing(self):
+        return self.routing_counts.numpy()
 
     # -- the query ------------------------------------------------------------------------------
     def query_dim(self) -> int:
@@ -149,7 +161,9 @@ class L2M(Method):
     # -- forward passes -------------------------------------------------------------------------
     def train_step(self):
         self.pool.train()
-        return super().train_step()
+        loss = super().train_step()
+        self.routing_counts[self.task] += torch.bincount(self.last_selection, minlength=self.pool.size)
+        return loss
 
     def _modulated(self, states, actions, rtg, timesteps, mask, task_index):
         tokens = self.model.embed(states, actions, rtg, timesteps)  # (B, 3K, d)
@@ -177,10 +191,12 @@ class L2M(Method):
 
     # -- checkpoints and provenance -------------------------------------------------------------
     def extra_state(self):
-        return {"pool": self.pool.state_dict(), "pretrained_on": self.pretrained_on}
+        return {"pool": self.pool.state_dict(), "pretrained_on": self.pretrained_on, "routing_counts": self.routing_counts}
 
     def load_extra_state(self, state):
         self.pool.load_state_dict(state["pool"])
+        if "routing_counts" in state:  # checkpoints before the routing diagnostics lack it
+            self.routing_counts = state["routing_counts"]
         self.pretrained_on = state["pretrained_on"]
         self._set_frozen(self.cfg.backbone == "pretrain" or self.task > 0)
 

@@ -8,6 +8,10 @@ gradient step of evaluation e; task i trains on steps (i·δ, (i+1)·δ].
   threshold) / δ, and 1 for a task that never does. The step counted is that of the second one.
 - forward transfer (Continual World): FT_i = (AUC_i − AUC_i^b) / (1 − AUC_i^b), AUC the mean success
   of task i over its own window, b a single-task reference run.
+
+From protocol v4 an entry can be missing (None, NaN here): a probe evaluates only the task in
+training. Every term above reads only entries that were evaluated: the last row and task i at the
+end of its window are always evaluated (with `end_episodes`), and G reads task i's own evaluations.
 """
 
 from __future__ import annotations
@@ -17,6 +21,19 @@ import numpy as np
 
 def _window(steps: np.ndarray, i: int, delta: int) -> np.ndarray:
     return np.flatnonzero((steps > i * delta) & (steps <= (i + 1) * delta))
+
+
+def as_matrix(success) -> np.ndarray:
+    """(E, T) float matrix, NaN where a task was not evaluated (None in the JSON)."""
+    return np.array([[np.nan if x is None else x for x in row] for row in success], dtype=float)
+
+
+def p_standard_error(final: list, episodes: list[int]) -> float:
+    """Binomial standard error of P from the final evaluation: sqrt(Σ_i p_i(1 − p_i)/n_i) / T.
+
+    It is the episode noise of one seed (the goals drawn), not the seed-to-seed spread."""
+    p, n = np.asarray(final, dtype=float), np.asarray(episodes, dtype=float)
+    return float(np.sqrt(np.sum(p * (1 - p) / n)) / len(p))
 
 
 def average_performance(success: np.ndarray) -> float:
@@ -38,7 +55,7 @@ def generalisation(success: np.ndarray, steps: np.ndarray, delta: int, threshold
     n_tasks = success.shape[1]
     out = []
     for i in range(n_tasks):
-        w = _window(steps, i, delta)
+        w = [e for e in _window(steps, i, delta) if not np.isnan(success[e, i])]
         value = 1.0
         run = 0
         for e in w:
@@ -52,7 +69,8 @@ def generalisation(success: np.ndarray, steps: np.ndarray, delta: int, threshold
 
 def task_auc(success: np.ndarray, steps: np.ndarray, i: int, delta: int) -> float:
     """Mean success of task i over its own window (i·δ, (i+1)·δ]: Continual World's AUC."""
-    return float(np.mean(success[_window(steps, i, delta), i]))
+    w = success[_window(steps, i, delta), i]
+    return float(np.mean(w[~np.isnan(w)]))
 
 
 def forward_transfer(success: np.ndarray, steps: np.ndarray, delta: int, reference_auc: np.ndarray) -> float:
@@ -65,7 +83,7 @@ def forward_transfer(success: np.ndarray, steps: np.ndarray, delta: int, referen
 
 
 def compute_metrics(success, steps, delta: int, threshold: float = 0.9, consecutive: int = 2) -> dict[str, float]:
-    success, steps = np.asarray(success, dtype=float), np.asarray(steps)
+    success, steps = as_matrix(success), np.asarray(steps)
     return {
         "P": average_performance(success),
         "F": forgetting(success, steps, delta),

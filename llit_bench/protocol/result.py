@@ -73,8 +73,11 @@ class SuccessMatrix:
     """(E,) gradient steps since the start of the sequence at each evaluation"""
     tasks: list[str]
     """(T,) task ids, in sequence order"""
-    success: list[list[float]]
-    """(E, T) success rate of every task at every evaluation"""
+    success: list[list[float | None]]
+    """(E, T) success rate of every task at every evaluation; None where the task was not evaluated"""
+    episodes: list[list[int]] | None = None
+    """(E, T) episodes behind each entry (0: not evaluated); validation checks it against the protocol's
+    schedule. Absent in results before protocol v4, where every entry has `eval_episodes`."""
 
 
 @dataclass
@@ -126,7 +129,7 @@ class Result:
             datasets=d["datasets"],
             state_normalisation=d.get("state_normalisation"),
             seed=d["seed"],
-            success_matrix=SuccessMatrix(list(sm["steps"]), list(sm["tasks"]), sm["success"]),
+            success_matrix=SuccessMatrix(list(sm["steps"]), list(sm["tasks"]), sm["success"], sm.get("episodes")),
             returns_matrix=d.get("returns_matrix"),
             metrics=d["metrics"],
             timing=d.get("timing"),
@@ -149,7 +152,7 @@ class Result:
             "datasets": self.datasets,
             "state_normalisation": self.state_normalisation,
             "seed": self.seed,
-            "success_matrix": vars(self.success_matrix).copy(),
+            "success_matrix": _drop_none(vars(self.success_matrix).copy()),
             "returns_matrix": self.returns_matrix,
             "metrics": self.metrics,
             "timing": self.timing,

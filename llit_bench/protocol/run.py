@@ -22,14 +22,19 @@ from ..data.loading import DatasetLoader, TaskData
 from ..data.windows import SequenceDims, StateNormalizer
 from ..errors import Interrupted, LlitError
 from ..eval import EnvPool, evaluate, evaluation_episodes
-from ..eval.episodes import EvalEpisode
 from ..methods import Method, MethodConfig, RunContext, TrainConfig, method_class, method_config
 from ..models.dt import DTConfig
 from ..provenance import RUN_PACKAGES, atomic_torch_save, command_line, git_revision, hardware, package_versions
 from ..tasks import get_sequence, get_task
-from .metrics import compute_metrics
+from .metrics import compute_metrics, p_standard_error
 from .result import RESULT_SCHEMA_VERSION, MethodRecord, ProtocolRecord, Result, SequenceRecord, SuccessMatrix
+from .routing import RoutingLog
+from .schedule import Evaluation, evaluation_schedule
 from .spec import Protocol, load_protocol
+
+SLOTS_PER_TASK = 10
+"""env slots per task in the evaluation pool (more episodes run in rounds): 10 Meta-World tasks × 10
+slots hold about 2.5 GB; a protocol's curve evaluation always fits in one round"""
 
 
 @dataclass
@@ -86,7 +91,8 @@ class PreparedRun:
     dims: SequenceDims
     norm: StateNormalizer
     method: Method
-    episodes: list[EvalEpisode]
+    schedule: list[Evaluation]
+    """every evaluation of the run (`schedule.py`): its step and the episodes of each task"""
     eval_tasks: list[str]
     """each task once, in first-occurrence order (cw20 repeats tasks)"""
     position_of: list[int]
@@ -119,6 +125,10 @@ class Progress:
     task_setup_seconds: float = 0.0
     revisions: list[str | None] = field(default_factory=list)
     """the code revision of each process that trained part of the run (a new one on resume)"""
+    episodes: list[list[int]] = field(default_factory=list)
+    """(E, T) episodes behind each entry of `success`; 0 (and success None) where not evaluated"""
+    routing: dict[str, Any] = field(default_factory=dict)
+    """pool methods: what the evaluation rollouts selected (`RoutingLog`)"""
 
 
 def check_config(cfg: RunConfig) -> MethodConfig:
@@ -143,10 +153,11 @@ def check_config(cfg: RunConfig) -> MethodConfig:
     return config
 
 
-def prepare(cfg: RunConfig) -> PreparedRun:
-    """Load and check every dataset once, build the method with its context, set up the sequence."""
+def prepare(cfg: RunConfig, proto: Protocol | None = None) -> PreparedRun:
+    """Load and check every dataset once, build the method with its context, set up the sequence.
+    `proto` replaces the protocol file (tests of other schedules; such a result does not validate)."""
     config = check_config(cfg)
-    proto = load_protocol(cfg.protocol, cfg.sequence)
+    proto = proto or load_protocol(cfg.protocol, cfg.sequence)
     tasks = list(get_sequence(cfg.sequence))
     cards = [get_task(t) for t in tasks]
     timing = {}
@@ -176,6 +187,7 @@ def prepare(cfg: RunConfig) -> PreparedRun:
     timing["sequence_setup_seconds"] = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
 
     eval_tasks = list(dict.fromkeys(tasks))
+    position_of = [eval_tasks.index(t) for t in tasks]
     return PreparedRun(
         cfg=cfg,
         proto=proto,
@@ -184,9 +196,9 @@ def prepare(cfg: RunConfig) -> PreparedRun:
         dims=dims,
         norm=norm,
         method=method,
-        episodes=evaluation_episodes(eval_tasks, proto.eval_episodes, proto.eval_seed, proto.horizon),
+        schedule=evaluation_schedule(proto, position_of),
         eval_tasks=eval_tasks,
-        position_of=[eval_tasks.index(t) for t in tasks],
+        position_of=position_of,
         manifest_hashes=_manifest_hashes(cfg, loader),
         timing=timing,
     )
@@ -246,12 +258,14 @@ def load_checkpoint(run: PreparedRun) -> Progress | None:
 
 # -- the sequence loop ----------------------------------------------------------------------------
 def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopped:
-    """Train every task for δ steps, evaluating every task every E steps and checkpointing after each
+    """Train every task for δ steps, evaluating on the protocol's schedule and checkpointing after each
     evaluation; returns the finished progress, or Stopped at `max_steps`. Ctrl-C keeps the last checkpoint."""
     cfg, proto, method = run.cfg, run.proto, run.method
     delta, n_tasks = proto.steps_per_task, len(run.tasks)
     run.run_dir.mkdir(parents=True, exist_ok=True)
-    pool = EnvPool(run.episodes, workers=cfg.eval_workers)
+    at_step = {e.step: e for e in run.schedule}
+    pool = EnvPool.for_episodes(_episodes(run, _largest(run)), per_task=max(SLOTS_PER_TASK, proto.eval_episodes), workers=cfg.eval_workers)
+    routing = RoutingLog(progress.routing, run.position_of) if method.pool_size else None
     done_steps = progress.task * delta + progress.step
     bar = tqdm(
         total=n_tasks * delta,
@@ -275,19 +289,34 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
                 seg_steps += 1
                 done_steps += 1
                 bar.update(1)
-                if (step + 1) % proto.eval_every:
+                if done_steps not in at_step:
                     continue
                 seg = time.perf_counter() - t_seg
                 progress.train_seconds += seg
                 progress.sps.append({"step": done_steps, "steps_per_s": round(seg_steps / seg, 2)})
+                plan = at_step[done_steps]
                 res = evaluate(
-                    pool, method.act, run.dims, run.norm, proto.context, proto.target_return, len(run.eval_tasks), method.eval_shaping()
+                    pool,
+                    _episodes(run, plan),
+                    method.act,
+                    run.dims,
+                    run.norm,
+                    proto.context,
+                    proto.target_return,
+                    method.eval_shaping(),
+                    method.selected_keys if routing else None,
+                    method.pool_size,
                 )
+                success, returns, _ = res.per_task(len(run.eval_tasks))
                 progress.eval_seconds += res.seconds
-                progress.success.append([float(res.success[p]) for p in run.position_of])
-                progress.returns.append([float(res.returns[p]) for p in run.position_of])
+                progress.success.append([_entry(success[p]) for p in run.position_of])
+                progress.returns.append([_entry(returns[p]) for p in run.position_of])
+                progress.episodes.append(list(plan.episodes))
                 progress.steps.append(done_steps)
-                bar.set_postfix(loss=f"{float(loss):.3f}", sps=f"{seg_steps / seg:.1f}", cur=f"{res.success[run.position_of[t]]:.2f}")
+                if routing is not None:
+                    routing.add(res, method.train_routing(), final=done_steps == n_tasks * delta)
+                cur = success[run.position_of[t]]
+                bar.set_postfix(loss=f"{float(loss):.3f}", sps=f"{seg_steps / seg:.1f}", cur=f"{cur:.2f}")
                 progress.task, progress.step = t, step + 1
                 if step + 1 == delta:
                     method.end_task(t, run.datas[t])
@@ -302,18 +331,37 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
     return progress
 
 
+def _entry(x: float) -> float | None:
+    return None if np.isnan(x) else float(x)
+
+
+def _largest(run: PreparedRun) -> Evaluation:
+    """An evaluation with, for every task, the most episodes any evaluation gives it (the pool's size)."""
+    most = [max(e.episodes[p] for e in run.schedule) for p in range(len(run.tasks))]
+    return Evaluation(0, tuple(most))
+
+
+def _episodes(run: PreparedRun, plan: Evaluation):
+    counts = [0] * len(run.eval_tasks)
+    for p, n in enumerate(plan.episodes):
+        counts[run.position_of[p]] = max(counts[run.position_of[p]], n)
+    return evaluation_episodes(run.eval_tasks, counts, run.proto.eval_seed, run.proto.horizon)
+
+
 # -- the result -----------------------------------------------------------------------------------
 def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Result:
     cfg, proto, method = run.cfg, run.proto, run.method
     cls = type(method)
-    metrics = compute_metrics(
-        np.asarray(progress.success), np.asarray(progress.steps), proto.steps_per_task, proto.threshold, proto.consecutive
-    )
+    metrics = compute_metrics(progress.success, progress.steps, proto.steps_per_task, proto.threshold, proto.consecutive)
+    metrics |= {"P_se": round(p_standard_error(progress.success[-1], progress.episodes[-1]), 6)}
+    diagnostics = method.diagnostics()
+    if method.pool_size:
+        diagnostics = diagnostics | {"routing": RoutingLog(progress.routing, run.position_of).report(run.tasks, method.train_routing())}
     in_manifest = run.manifest_hashes
     result = Result(
         schema_version=RESULT_SCHEMA_VERSION,
         method=MethodRecord(
-            cfg.method, method.config(), cls.task_aware, cls.joint, cls.uses_language, method.evaluation_setting(), method.diagnostics()
+            cfg.method, method.config(), cls.task_aware, cls.joint, cls.uses_language, method.evaluation_setting(), diagnostics
         ),
         protocol=ProtocolRecord(proto.id, proto.version, proto.to_dict()),
         sequence=SequenceRecord(cfg.sequence, run.tasks),
@@ -323,7 +371,7 @@ def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Re
         ],
         state_normalisation=run.norm.describe(),
         seed=cfg.seed,
-        success_matrix=SuccessMatrix(progress.steps, run.tasks, progress.success),
+        success_matrix=SuccessMatrix(progress.steps, run.tasks, progress.success, progress.episodes),
         returns_matrix=progress.returns,
         metrics=metrics,
         timing={
@@ -383,7 +431,8 @@ def run(cfg: RunConfig) -> Result | Stopped:
 def summary_table(result: Result) -> str:
     m = result.metrics
     lines = [f"{result.method.name} on {result.sequence.name} ({result.protocol.id} v{result.protocol.version}, seed {result.seed})"]
-    lines.append(f"  P {m['P']:.3f}   F {m['F']:.3f}   G {m['G']:.3f}")
+    se = f" ± {m['P_se']:.3f} (episodes)" if "P_se" in m else ""
+    lines.append(f"  P {m['P']:.3f}{se}   F {m['F']:.3f}   G {m['G']:.3f}")
     for task, s in zip(result.sequence.tasks, result.success_matrix.success[-1]):
         lines.append(f"  {task:40s} final success {s:.2f}")
     tm = result.timing or {}

@@ -19,8 +19,8 @@ class Protocol:
     description: str
     sequences: tuple[str, ...]
     steps_per_task: int  # δ
-    eval_every: int  # E; divides δ so that every task ends with an evaluation
-    eval_episodes: int  # per task, per evaluation
+    eval_every: int  # E: every task is evaluated every E steps (the curves); divides δ
+    eval_episodes: int  # per task, per curve evaluation
     horizon: int  # episode cap at evaluation (the card's own when smaller)
     threshold: float  # success level for G
     consecutive: int  # evaluations in a row at the threshold for G
@@ -31,6 +31,10 @@ class Protocol:
     context: int  # K
     batch_size: int
     state_statistics: dict[str, str] = field(default_factory=dict)  # domain -> data/state_stats file; others: first task
+    # protocol v4 (lite v4, standard v3, full v3); None: the old schedule (`schedule.py`)
+    probe_every: int | None = None  # the task in training alone, every this many steps (G's resolution); divides E
+    probe_episodes: int | None = None  # episodes of a probe
+    end_episodes: int | None = None  # the task just trained at the end of its window, and every task at the end
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -52,6 +56,8 @@ def load_protocol(protocol_id: str, sequence: str | None = None) -> Protocol:
     proto = Protocol(**d)
     if proto.steps_per_task % proto.eval_every:
         raise ValueError(f"protocol {protocol_id}: eval_every must divide steps_per_task")
+    if proto.probe_every is not None and proto.eval_every % proto.probe_every:
+        raise ValueError(f"protocol {protocol_id}: probe_every must divide eval_every")
     if sequence is not None and not proto.allows(sequence):
         raise LlitError(f"protocol {protocol_id!r} is not defined for sequence {sequence!r}; it covers {', '.join(proto.sequences)}")
     return proto
