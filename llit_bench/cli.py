@@ -256,7 +256,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     if args.action == "validate":
         bad = 0
         for f in args.files:
-            problems = lb.validate_file(Path(f), args.manifest_dir)
+            problems = lb.validate_file(Path(f), args.manifest_dir, args.min_seeds)
             for p in problems:
                 print(f"{f}: {p}")
             if not problems:
@@ -271,6 +271,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
             html_page=args.html,
             references=Path(args.references),
             records=Path(args.records),
+            min_seeds=args.min_seeds,
         ):
             print(path)
         return 0
@@ -278,7 +279,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         if not args.output:
             raise LlitError("leaderboard pack: give -o leaderboards/submissions/<name>.json")
         sub = lb.pack([Path(f) for f in args.files], args.submitter, args.code)
-        problems = lb.submission_problems(sub, args.manifest_dir)
+        problems = lb.submission_problems(sub, args.manifest_dir, args.min_seeds)
         for p in problems:
             print(f"{args.output}: {p}", file=sys.stderr)
         if problems:
@@ -418,6 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--submissions", default="leaderboards/submissions", help="build: where the submissions are")
     p.add_argument("--out", default="leaderboards", help="build: where the boards go")
     p.add_argument("--html", action="store_true", help="build: an HTML page as well")
+    p.add_argument(
+        "--min-seeds", type=int, default=3, help="validate, pack, build: seeds a submission needs (below 3: a preview board, marked as one)"
+    )
     p.add_argument("--references", default="leaderboards/references", help="build, compare: single-task results for forward transfer")
     p.add_argument("-o", "--output", help="pack: the submission file to write")
     p.add_argument("--submitter", default="llit-bench developers", help="pack: who submits")

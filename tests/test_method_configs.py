@@ -103,7 +103,7 @@ def test_a_method_is_one_file_and_one_registry_line(smoke_datasets, tmp_path, mo
 def test_older_results_get_the_setting_their_record_implies():
     from llit_bench.protocol.result import setting_of
 
-    subs = REPO / "leaderboards" / "submissions"
+    subs = REPO / "leaderboards" / "archive" / "lite-v3" / "submissions"
     expected = {"finetune": "task-agnostic", "l2m": "task-agnostic", "agem": "task-agnostic", "packnet": "task-aware"}
     expected |= {"multitask": "joint", "llit": "task-descriptor", "llit-human": "task-descriptor", "llit-no-lang": "task-descriptor"}
     for name, setting in expected.items():

@@ -36,7 +36,8 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     assert isinstance(result, Result)
     sm = result.success_matrix
     assert sm.steps == [20, 40, 60, 80] and np.asarray(sm.success).shape == (4, 2)
-    assert result.metrics == compute_metrics(sm.success, sm.steps, 40)  # numbers follow from the matrix
+    assert {k: result.metrics[k] for k in "PFG"} == compute_metrics(sm.success, sm.steps, 40)  # numbers follow from the matrix
+    assert sm.episodes == [[2, 2]] * 4  # smoke keeps the old schedule: every task, 2 episodes, every evaluation
     assert all(d["in_manifest"] for d in result.datasets) and len(result.datasets[0]["sha256"]) == 64
     assert result.method.task_aware == (method in ("packnet", "multitask")) and result.method.joint == (method == "multitask")
     assert result.timing["train_steps_per_s"] and result.package_versions["torch"].startswith("2.13")
@@ -56,6 +57,12 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     if method == "l2m" or method.startswith("llit"):
         pu = result.method.diagnostics["pool_usage"]
         assert np.allclose(np.asarray(pu["selection"]).sum(1), 1.0, atol=2e-3) and (run_dir / "pool.png").stat().st_size > 1000
+        rt = result.method.diagnostics["routing"]  # what the closed-loop rollouts selected
+        assert np.asarray(rt["training"]).shape == (2, rt["keys"]) and np.allclose(np.asarray(rt["training"]).sum(1), 1.0, atol=2e-3)
+        assert np.allclose(np.asarray(rt["evaluation"]).sum(1), 1.0, atol=2e-3) and len(rt["hijacked"]) == 4
+        assert rt["first_trained"].count(None) < rt["keys"] and [len(k) for k in rt["final_main_keys"]] == [2, 2]
+        assert [h["episodes"] for h in rt["final_hijacks"]] == [2, 2] and (run_dir / "routing.png").stat().st_size > 1000
+        assert rt["hijacked"][1][1] is not None and rt["hijacked"][0][0] == 0.0  # task 0 trained alone: no later key yet
     if method.startswith("llit"):
         lang = result.method.config["language"]
         assert lang["level"] == "task" and set(lang["tasks"]) == set(result.sequence.tasks)

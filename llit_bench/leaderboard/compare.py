@@ -5,7 +5,9 @@ pool methods (l2m, llit and its ablations) of one seed start from one pre-traine
 same cache key). Differences taken seed by seed therefore vary less than a difference of two
 means, and they are what an ablation asks about ("does the language help llit on these seeds?").
 
-Per metric: the mean and sample std of the differences, their 90 % percentile-bootstrap interval
+Per metric: the mean and sample std of the differences (the seed noise), the binomial standard
+error of the mean difference from the episodes alone (P and F: the episode noise, which the seed
+spread contains but which a seed-by-seed pairing cannot remove), their 90 % percentile-bootstrap interval
 (as the boards), how many seeds A is better on, and the exact two-sided sign-flip test (under "no
 difference" each difference is as likely positive as negative, so all 2^n sign patterns are
 equally likely). Its smallest possible p is 2 / 2^n: 0.25 for 3 seeds, so three seeds can never
@@ -16,12 +18,13 @@ covers too little. The report says both rather than let a table of means suggest
 from __future__ import annotations
 
 import glob
-import itertools
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from ..errors import LlitError
+from ..protocol.metrics import f_standard_error, p_standard_error
 from ..protocol.result import Result
 from ..protocol.transfer import forward_transfer_of
 from .build import bootstrap_interval
@@ -55,9 +58,13 @@ def sign_flip_p(diffs: np.ndarray) -> float:
     d = np.asarray(diffs, dtype=float)
     if len(d) > MAX_EXACT_SEEDS:
         raise LlitError(f"compare: the exact sign-flip test enumerates 2^n patterns; {len(d)} seeds is more than {MAX_EXACT_SEEDS}")
-    observed = abs(d.mean())
-    signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(d))))  # (2^n, n)
-    return float((np.abs((signs * d).mean(1)) >= observed - 1e-12).mean())
+    if not np.any(d):
+        return 1.0
+    # one sample, permutation_type="samples": the null flips each difference's sign; every one of the
+    # 2^n patterns is enumerated (n_resamples=inf). The null is symmetric, so scipy's two-sided p
+    # (twice the smaller one-sided p) is P(|mean| ≥ |observed|).
+    res = stats.permutation_test((d,), np.mean, permutation_type="samples", n_resamples=np.inf, alternative="two-sided")
+    return float(min(1.0, res.pvalue))
 
 
 def _backbone(run: Result) -> str | None:
@@ -92,6 +99,7 @@ def compare(runs_a: list[Result], runs_b: list[Result], references: dict | None 
         fa, fb = ([forward_transfer_of(by[s], references) for s in seeds] for by in (by_a, by_b))
         if all(x is not None for x in fa + fb):
             values["FT"] = (fa, fb)
+    noise = {m: _episode_noise([by_a[s] for s in seeds], [by_b[s] for s in seeds], m) for m in ("P", "F")}
     for m, (va, vb) in values.items():
         d = np.array(va, dtype=float) - np.array(vb, dtype=float)
         d[np.abs(d) < TIE] = 0.0
@@ -106,8 +114,32 @@ def compare(runs_a: list[Result], runs_b: list[Result], references: dict | None 
             "A_better": int(better.sum()),
             "tied": int((d == 0).sum()),
             "p": sign_flip_p(d),
+            "episode_se": noise.get(m),
         }
     return out
+
+
+def episode_counts(run: Result) -> list[list[int]]:
+    """(E, T) episodes of every entry: the matrix's own record (checked by validation against the
+    protocol's schedule), or for results before v4 the protocol's one count."""
+    sm = run.success_matrix
+    return sm.episodes or [[run.protocol.spec["eval_episodes"]] * len(sm.tasks) for _ in sm.steps]
+
+
+def _episode_noise(runs_a: list[Result], runs_b: list[Result], metric: str) -> float:
+    """Binomial standard error of the mean difference A − B over the seeds from the episodes alone:
+    what the difference would scatter by if every seed were rerun on fresh goals."""
+    var = 0.0
+    for r in runs_a + runs_b:
+        sm, delta = r.success_matrix, r.protocol.spec["steps_per_task"]
+        counts = episode_counts(r)
+        se = p_standard_error(sm.success[-1], counts[-1]) if metric == "P" else f_standard_error(sm.success, sm.steps, delta, counts)
+        var += se**2
+    return float(np.sqrt(var) / len(runs_a))
+
+
+def _se(x: float | None) -> str:
+    return "–" if x is None else f"±{x:.3f}"
 
 
 def format_comparison(c: dict) -> str:
@@ -116,14 +148,20 @@ def format_comparison(c: dict) -> str:
     backbone = f"; the same pre-trained backbone on {shared} of {n}" if shared else ""
     lines = [
         f"{c['A']} − {c['B']} on {c['sequence']} · {c['protocol']}, seeds {', '.join(map(str, c['seeds']))}{backbone}",
-        f"{'metric':6s} {'A':>7s} {'B':>7s} {'A − B, mean ± std':>19s} {'90 % interval':>17s} {'A better':>9s} {'sign-flip p':>11s}",
+        f"{'metric':6s} {'A':>7s} {'B':>7s} {'A − B, mean ± std':>19s} {'episode SE':>10s} {'90 % interval':>17s} {'A better':>9s} {'sign-flip p':>11s}",
     ]
     for m, r in c["metrics"].items():
         lo, hi = r["interval"]
         notes = ["lower is better"] * LOWER_IS_BETTER[m] + [f"{r['tied']} tied"] * bool(r["tied"])
         lines.append(
-            f"{m:6s} {r['A']:7.3f} {r['B']:7.3f} {r['mean']:+9.3f} ± {r['std']:.3f}   [{lo:+.3f}, {hi:+.3f}] {r['A_better']:4d} of {n} {r['p']:11.3f}"
+            f"{m:6s} {r['A']:7.3f} {r['B']:7.3f} {r['mean']:+9.3f} ± {r['std']:.3f}   {_se(r['episode_se']):>10s} [{lo:+.3f}, {hi:+.3f}] {r['A_better']:4d} of {n} {r['p']:11.3f}"
             + (f" ({'; '.join(notes)})" if notes else "")
+        )
+    noisy = [m for m, r in c["metrics"].items() if r["episode_se"] is not None and abs(r["mean"]) < 2 * r["episode_se"]]
+    if noisy:
+        lines.append(
+            f"{', '.join(noisy)}: the mean difference is within 2 episode SE (the noise of the goals drawn, without any seed noise); "
+            "it says nothing about which method is better."
         )
     floor = 2 / 2**n
     if floor > 0.05:

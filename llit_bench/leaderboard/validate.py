@@ -25,8 +25,9 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import LlitError
-from ..protocol.metrics import compute_metrics
+from ..protocol.metrics import compute_metrics, p_standard_error
 from ..protocol.result import Result
+from ..protocol.schedule import schedule_of
 from ..protocol.spec import Protocol, load_protocol
 from ..store import dataset_id, manifest_entries, manifest_path
 from ..tasks import get_sequence, get_task
@@ -111,20 +112,31 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
         return out + [f"{where}sequence.tasks: not the registry's tasks of {r.sequence.name} ({', '.join(tasks)})"]
     if r.seed not in proto.seeds:
         out.append(f"{where}seed: {r.seed} is not one of protocol {proto.id}'s seeds {list(proto.seeds)}")
-    schedule = list(range(proto.eval_every, len(tasks) * proto.steps_per_task + 1, proto.eval_every))
-    if sm.steps != schedule:
-        return out + [f"{where}success_matrix.steps: not protocol {proto.id}'s schedule (every {proto.eval_every} steps to {schedule[-1]})"]
+    steps, counts = schedule_of(proto, tasks)
+    if sm.steps != steps:
+        return out + [
+            f"{where}success_matrix.steps: not protocol {proto.id} v{proto.version}'s schedule ({len(steps)} evaluations to step {steps[-1]})"
+        ]
     if any(len(row) != len(tasks) for row in sm.success) or len(sm.success) != len(sm.steps):
         return out + [f"{where}success_matrix: shape does not match {len(sm.steps)} evaluations × {len(tasks)} tasks"]
-    n = proto.eval_episodes
+    if sm.episodes is not None and sm.episodes != counts:
+        return out + [f"{where}success_matrix.episodes: not protocol {proto.id} v{proto.version}'s episode counts"]
     for e, row in enumerate(sm.success):
         for i, x in enumerate(row):
+            n = counts[e][i]
+            if n == 0:
+                if x is not None:
+                    return out + [
+                        f"{where}success_matrix.success[{e}][{i}]: {x!r}, but the protocol does not evaluate this task here (null)"
+                    ]
+                continue
             if not (isinstance(x, (int, float)) and math.isfinite(x) and 0 <= x <= 1 and abs(x * n - round(x * n)) < 1e-6):
                 out.append(
                     f"{where}success_matrix.success[{e}][{i}]: {x!r} is not a success rate of {n} episodes (a multiple of 1/{n} in [0, 1])"
                 )
                 return out
     metrics = compute_metrics(sm.success, sm.steps, proto.steps_per_task, proto.threshold, proto.consecutive)
+    metrics["P_se"] = p_standard_error(sm.success[-1], counts[-1])
     for k, v in metrics.items():
         if k in r.metrics and abs(r.metrics[k] - v) > TOLERANCE:
             out.append(f"{where}metrics.{k}: {r.metrics[k]} but the success matrix gives {v:.6g} under protocol {proto.id}")
@@ -224,8 +236,8 @@ def _configuration(run: dict) -> dict:
     }
 
 
-def validate_file(path: Path, manifest_dir: str | Path = "datasets") -> list[str]:
+def validate_file(path: Path, manifest_dir: str | Path = "datasets", min_seeds: int = MIN_SEEDS) -> list[str]:
     doc = read_json(path)
     if not isinstance(doc, dict):
         return ["(top level): not a JSON object"]
-    return submission_problems(doc, manifest_dir) if "runs" in doc else result_problems(doc, manifest_dir)
+    return submission_problems(doc, manifest_dir, min_seeds) if "runs" in doc else result_problems(doc, manifest_dir)

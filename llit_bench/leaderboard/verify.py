@@ -9,12 +9,15 @@ of the success matrix equal (the protocol fixes every seed). Across CPUs, float 
 their last bits, a policy can flip an episode, and from there the rerun is a fresh sample of the
 episodes. Each entry is a mean of n episodes, so a difference of two such samples has a standard
 deviation of at most sqrt(2 · 1/4 / n) (p(1 − p) ≤ 1/4). The rule, with z = 3:
-- every entry: |Δ| ≤ z · sqrt(1 / (2n)), rounded up to a multiple of 1/n (at most 1);
-- P, pooled over the S rerun seeds of T tasks: |mean ΔP| ≤ z · sqrt(1 / (2 n T S));
-- F (a difference of two entries per task): |mean ΔF| ≤ z · sqrt(1 / (n T S)).
+- every entry: |Δ| ≤ z · sqrt(1 / (2n)), rounded up to a multiple of 1/n (at most 1), n that
+  entry's episodes under the protocol's schedule;
+- P, pooled over the S rerun seeds of T tasks: |mean ΔP| ≤ z · sqrt(1 / (2 n T S)), n the final
+  evaluation's episodes;
+- F (a difference of two entries per task, both of the final evaluation's n from v4):
+  |mean ΔF| ≤ z · sqrt(1 / (n T S)).
 The record says whether the rerun was exact, and the board shows it. A forgery smaller than these
-bounds passes a rerun on another machine: at 5 episodes, 10 tasks and 3 seeds the bound on P is
-0.17; more episodes per evaluation (protocol v4) shrink it.
+bounds passes a rerun on another machine: under lite v3 (5 episodes), 10 tasks and 3 seeds the
+bound on P was 0.17; under lite v4 (50 final episodes) it is 0.055, and 0.095 for one seed.
 
 A passed verification is written as one record per run, `<records>/<sha256>.json`, the sha256 of
 the run's canonical JSON (`run_sha256`). `build` marks a run verified only where such a record
@@ -37,7 +40,9 @@ import numpy as np
 
 from ..errors import LlitError
 from ..methods import from_record
+from ..protocol.metrics import as_matrix
 from ..protocol.result import Result
+from ..protocol.schedule import schedule_of
 from ..protocol.spec import load_protocol
 from ..provenance import atomic_write_text, git_revision, hardware
 from .validate import read_json, submission_problems
@@ -51,13 +56,19 @@ def run_sha256(run: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(run, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode()).hexdigest()
 
 
-def tolerances(episodes: int, tasks: int, seeds: int) -> dict[str, float]:
-    """The bounds of the module docstring."""
-    entry = min(1.0, math.ceil(Z * math.sqrt(1 / (2 * episodes)) * episodes - 1e-9) / episodes)
+def entry_tolerance(episodes: int) -> float:
+    """z · sqrt(1 / (2n)) rounded up to a multiple of 1/n, at most 1: the bound on one entry of n episodes."""
+    return min(1.0, math.ceil(Z * math.sqrt(1 / (2 * episodes)) * episodes - 1e-9) / episodes)
+
+
+def tolerances(episodes: int, tasks: int, seeds: int, final_episodes: int | None = None) -> dict[str, float]:
+    """The bounds of the module docstring; P and F read the final (and task-end) entries, which have
+    `final_episodes` (protocol v4: end_episodes), the others `episodes`."""
+    n = final_episodes or episodes
     return {
-        "entry": entry,
-        "P": Z * math.sqrt(1 / (2 * episodes * tasks * seeds)),
-        "F": Z * math.sqrt(1 / (episodes * tasks * seeds)),
+        "entry": entry_tolerance(episodes),
+        "P": Z * math.sqrt(1 / (2 * n * tasks * seeds)),
+        "F": Z * math.sqrt(1 / (n * tasks * seeds)),
     }
 
 
@@ -122,7 +133,7 @@ def verify(
     record per rerun run there. `exact`: pass only if every entry is equal."""
     git_revision()  # read now: a rerun takes as long as the run, and the checkout may move on
     sub = read_json(path)
-    problems = submission_problems(sub, manifest_dir)
+    problems = submission_problems(sub, manifest_dir, min_seeds=1)  # a preview's seeds verify like a board's
     if problems:
         raise LlitError(f"{path}: {problems[0]}; fix it before verifying (llit-bench leaderboard validate {path})")
     docs = {d["seed"]: d for d in sub["runs"]}
@@ -132,7 +143,9 @@ def verify(
         raise LlitError(f"{path}: no run with seed {missing[0]}; it has {sorted(docs)}")
     proto = load_protocol(sub["protocol"])
     n_tasks = len(docs[seeds[0]]["sequence"]["tasks"])
-    tol = tolerances(proto.eval_episodes, n_tasks, len(seeds))
+    tol = tolerances(proto.eval_episodes, n_tasks, len(seeds), proto.end_episodes)
+    _, counts = schedule_of(proto, docs[seeds[0]]["sequence"]["tasks"])
+    bound = np.vectorize(lambda n: entry_tolerance(int(n)) if n else 0.0)(np.asarray(counts))  # (E, T)
     per_seed = []
     folder = contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory()
     with folder as tmp:
@@ -140,10 +153,10 @@ def verify(
             print(f"verify: rerunning seed {seed} ({k} of {len(seeds)})", file=sys.stderr, flush=True)
             recorded = Result.from_dict(docs[seed])
             fresh, fresh_path = _rerun(recorded, str(Path(tmp) / f"seed{seed}"), root, manifest_dir, resume=bool(keep))
-            a, b = np.asarray(recorded.success_matrix.success), np.asarray(fresh.success_matrix.success)
-            if a.shape != b.shape:
+            a, b = as_matrix(recorded.success_matrix.success), as_matrix(fresh.success_matrix.success)
+            if a.shape != b.shape or (np.isnan(a) != np.isnan(b)).any():
                 raise LlitError(f"verify: seed {seed}'s rerun has a success matrix of shape {b.shape}, the submission's {a.shape}")
-            gap = np.abs(a - b)
+            gap = np.nan_to_num(np.abs(a - b))  # not evaluated in both: no difference
             differ = np.argwhere(gap > 1e-9)  # (evaluation, task) of every entry that changed
             per_seed.append(
                 {
@@ -152,6 +165,7 @@ def verify(
                     "exact": not len(differ),
                     "max_abs_diff": round(float(gap.max()), 6),
                     "entries_differing": int(len(differ)),
+                    "entries_outside_bound": int((gap > bound + 1e-9).sum()),
                     "first_difference": _first_difference(recorded.success_matrix, a, b, differ),
                     "dP": round(fresh.metrics["P"] - recorded.metrics["P"], 6),
                     "dF": round(fresh.metrics["F"] - recorded.metrics["F"], 6),
@@ -194,7 +208,10 @@ def passes(per_seed: list[dict[str, Any]], tol: dict[str, float], exact: bool = 
     if exact:
         return all(s["exact"] for s in per_seed)
     mean_dp, mean_df = _mean_differences(per_seed)
-    entries = all(s["max_abs_diff"] <= tol["entry"] + 1e-9 for s in per_seed)
+    # each entry against the bound of its own episode count; records before v4 have one count
+    entries = all(
+        s["entries_outside_bound"] == 0 if "entries_outside_bound" in s else s["max_abs_diff"] <= tol["entry"] + 1e-9 for s in per_seed
+    )
     return entries and abs(mean_dp) <= tol["P"] + 1e-9 and abs(mean_df) <= tol["F"] + 1e-9
 
 

@@ -36,6 +36,17 @@ def p_standard_error(final: list, episodes: list[int]) -> float:
     return float(np.sqrt(np.sum(p * (1 - p) / n)) / len(p))
 
 
+def f_standard_error(success, steps, delta: int, episodes) -> float:
+    """Binomial standard error of F from its two terms per task (the task-end and the final entry):
+    sqrt(Σ_i [p_e(1 − p_e)/n_e + p_f(1 − p_f)/n_f]) / T; as `p_standard_error`, episode noise only."""
+    s, n, steps = as_matrix(success), np.asarray(episodes, dtype=float), np.asarray(steps)
+    var = 0.0
+    for i in range(s.shape[1]):
+        e = np.flatnonzero(steps == (i + 1) * delta)[-1]
+        var += s[e, i] * (1 - s[e, i]) / n[e, i] + s[-1, i] * (1 - s[-1, i]) / n[-1, i]
+    return float(np.sqrt(var) / s.shape[1])
+
+
 def average_performance(success: np.ndarray) -> float:
     return float(np.mean(success[-1]))
 

@@ -20,7 +20,8 @@ def plot_success(result: Result, path: Path) -> None:
     fig, axes = plt.subplots(n, 1, figsize=(8, 0.9 * n + 1), sharex=True, squeeze=False)
     for i, ax in enumerate(axes[:, 0]):
         ax.axvspan(i * delta, (i + 1) * delta, color="0.9")
-        ax.plot(steps, [row[i] for row in success], marker=".", lw=1)
+        pts = [(x, row[i]) for x, row in zip(steps, success) if row[i] is not None]  # v4 probes: one task each
+        ax.plot([x for x, _ in pts], [y for _, y in pts], marker=".", lw=1)
         ax.set_ylim(-0.05, 1.05)
         ax.set_ylabel(tasks[i].split("/")[-1], rotation=0, ha="right", fontsize=7)
         ax.tick_params(labelsize=7)
@@ -63,6 +64,43 @@ def plot_pool(result: Result, path: Path) -> None:
         axes[2].scatter(x, y, s=12)
         axes[2].set(title=f"task pairs (Pearson r = {r:.2f})", xlabel="content-embedding cosine", ylabel="modulation cosine")
     fig.suptitle(f"{result.method.name} on {result.sequence.name} ({result.protocol.id}, seed {result.seed})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_routing(result: Result, path: Path) -> None:
+    """Task × key selection in training, on expert windows and in the final evaluation's rollouts,
+    and the share of each task's evaluation episodes hijacked by a later task's key over the run
+    (`protocol/routing.py`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    diag = result.method.diagnostics
+    rt, pu = diag["routing"], diag.get("pool_usage", {})
+    seq_names = [t.split("/")[-1] for t in result.sequence.tasks]
+    eval_names = [t.split("/")[-1] for t in dict.fromkeys(result.sequence.tasks)]
+    panels = [("training batches", rt["training"], seq_names)]
+    if pu:
+        panels.append(("expert windows", pu["selection"], [t.split("/")[-1] for t in pu["tasks"]]))
+    if rt.get("evaluation") is not None:
+        panels.append(("final evaluation rollouts", rt["evaluation"], eval_names))
+    fig, axes = plt.subplots(1, len(panels) + 1, figsize=(4.5 * (len(panels) + 1), 4.5))
+    for ax, (title, m, names) in zip(axes, panels):
+        ax.imshow(np.asarray(m, dtype=float), aspect="auto", cmap="viridis", vmin=0, vmax=1)
+        ax.set(title=f"keys: {title}", xlabel="key", yticks=range(len(names)), yticklabels=names)
+    hij = np.array([[np.nan if x is None else x for x in row] for row in rt["hijacked"]], dtype=float)  # (E, T)
+    steps = result.success_matrix.steps
+    ax = axes[-1]
+    for i, name in enumerate(seq_names):
+        ok = ~np.isnan(hij[:, i])
+        ax.plot(np.asarray(steps)[ok], hij[ok, i], lw=1, label=name)
+    ax.set(title="episodes hijacked by a later task's key", xlabel="gradient steps", ylim=(-0.05, 1.05))
+    ax.legend(fontsize=6)
+    fig.suptitle(f"{result.method.name} on {result.sequence.name} ({result.protocol.id} v{result.protocol.version}, seed {result.seed})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -65,12 +65,18 @@ class RoutingLog:
         final_hijacks = []
         for k, keys in enumerate(self.state.get("final_episodes", [])):
             owners = [int(owner[x]) for x in keys]
-            by: dict[str, int] = {}
-            for o in owners:
-                if o > self.first_position[k]:
-                    by[tasks[o]] = by.get(tasks[o], 0) + 1
+            to: dict[str, int] = {}
+            for o in sorted(owners):
+                name = tasks[o] if o >= 0 else "untrained"
+                to[name] = to.get(name, 0) + 1
+            later = [o for o in owners if o > self.first_position[k]]
             final_hijacks.append(
-                {"task": eval_tasks[k], "episodes": len(keys), "hijacked_by": by, "untrained": sum(o == -1 for o in owners)}
+                {
+                    "task": eval_tasks[k],
+                    "episodes": len(keys),
+                    "hijacked": len(later),
+                    "routed_to": to,  # owner of each final episode's main key (its own task, earlier, later, untrained)
+                }
             )
         return {
             "keys": int(counts.shape[1]),
@@ -78,6 +84,7 @@ class RoutingLog:
             "training": (counts / counts.sum(1, keepdims=True).clip(min=1)).round(4).tolist(),
             "evaluation": self.state.get("final_keys"),
             "final_hijacks": final_hijacks,
+            "final_main_keys": self.state.get("final_episodes"),
             "hijacked": self.state["hijacked"],
             "untrained": self.state["untrained"],
         }

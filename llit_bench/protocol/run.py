@@ -399,21 +399,24 @@ def write_outputs(run: PreparedRun, result: Result) -> Path:
     result.write(path)
     atomic_torch_save(run.run_dir / "model.pt", run.method.model.state_dict())
     try:
-        from .plots import plot_pool, plot_success
+        from .plots import plot_pool, plot_routing, plot_success
 
         plot_success(result, run.run_dir / "success.png")
         if result.method.diagnostics and "pool_usage" in result.method.diagnostics:
             plot_pool(result, run.run_dir / "pool.png")
+        if result.method.diagnostics and "routing" in result.method.diagnostics:
+            plot_routing(result, run.run_dir / "routing.png")
     except ImportError:
         pass
     return path
 
 
-def run(cfg: RunConfig) -> Result | Stopped:
-    """Train `cfg.method` through the sequence under the protocol; writes and returns the result."""
+def run(cfg: RunConfig, proto: Protocol | None = None) -> Result | Stopped:
+    """Train `cfg.method` through the sequence under the protocol (`proto`: see `prepare`); writes and
+    returns the result."""
     t_start = time.perf_counter()
     git_revision()  # the code this process was loaded from, before the checkout can move on
-    prepared = prepare(cfg)
+    prepared = prepare(cfg, proto)
     progress = load_checkpoint(prepared)
     if progress is not None and cfg.progress:
         print(f"resuming {prepared.run_dir} at task {progress.task}, step {progress.step}", file=sys.stderr)

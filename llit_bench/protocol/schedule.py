@@ -56,6 +56,18 @@ def evaluation_schedule(proto: Protocol, positions: list[int]) -> list[Evaluatio
     return out
 
 
+def positions_of(tasks: list[str]) -> list[int]:
+    """Sequence position -> evaluation task (each task once, in first-occurrence order)."""
+    first = list(dict.fromkeys(tasks))
+    return [first.index(t) for t in tasks]
+
+
+def schedule_of(proto: Protocol, tasks: list[str]) -> tuple[list[int], list[list[int]]]:
+    """(steps, episodes (E, T)) of a run of `tasks` under `proto`: what its success matrix must have."""
+    sched = evaluation_schedule(proto, positions_of(tasks))
+    return [e.step for e in sched], [list(e.episodes) for e in sched]
+
+
 def evaluation_cost(proto: Protocol, n_tasks: int) -> dict[str, int]:
     """Episodes a run of `n_tasks` distinct tasks evaluates, by kind (what the protocol file states)."""
     sched = evaluation_schedule(proto, list(range(n_tasks)))
