@@ -139,7 +139,7 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     def verified_cell(doc, records=records) -> str:
         _write(subs, doc, "finetune.json")
         md = build(subs, tmp_path / "board", manifests, records=records)[0].read_text()
-        return next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")[8]
+        return next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")[9]
 
     assert verified_cell(sub) == "3/3 exact" and verified_cell(sub, records=None) == "no"
     edited = copy.deepcopy(sub)
@@ -279,7 +279,7 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
     without = build(subs, tmp_path / "without", manifests)[0].read_text()
     row = lambda md: next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")  # noqa: E731
     expected = np.mean([forward_transfer_of(Result.from_dict(r), table) for r in sub["runs"]])
-    assert row(with_refs)[5].startswith(f"{expected:.3f} ± ") and row(without)[5] == "–"
+    assert row(with_refs)[6].startswith(f"{expected:.3f} ± ") and row(without)[6] == "–"
     # a reference that is not a single-task run is refused by path
     _write(refs, run, "c.json")
     with pytest.raises(LlitError, match=r"c\.json: a forward-transfer reference is a single-task run"):
