@@ -314,3 +314,31 @@ def test_pretraining_is_the_plain_loop_it_stands_for(setup, smoke_datasets):
             opt.step()
     assert got.record["weights_sha256"] == state_sha256(model.state_dict())
     assert got.record["steps"] == steps and got.cache == "off"
+
+
+def test_er_replays_the_stored_windows_of_finished_tasks(setup):
+    datas, make = setup
+    m = make("er", memory_windows_per_task=5, replay_fraction=0.5)
+    m.begin_task(0, datas[0], 2)
+    assert m.replay_count() == 0 and m.sample().states.shape[0] == 8  # nothing finished yet: all current
+    m.train_step()
+    m.end_task(0, datas[0])
+    starts = m.memory[0][1]
+    assert len(starts) == 5
+    m.begin_task(1, datas[1], 2)
+    assert m.replay_count() == 4
+    batch = m.sample()
+    K = 20
+    assert batch.states.shape[0] == 8
+    # the last 4 windows are task 0's stored windows: their first states are among the stored starts' states
+    first = {tuple(m.norm(datas[0].observations[s], "metaworld").round(5)) for s in starts.tolist()}
+    replayed = [tuple(batch.states[i, 0, :39].numpy().round(5)) for i in range(4, 8)]
+    assert all(r in first for r in replayed)
+    diag = m.diagnostics()["memory"]
+    assert diag["windows_per_task"] == [5] and 0 < diag["steps_stored_per_task"][0] <= 5 * K
+    perfect = make("er", perfect_memory=True)
+    perfect.begin_task(0, datas[0], 1)
+    perfect.end_task(0, datas[0])
+    assert perfect.diagnostics()["memory"]["steps_stored_per_task"] == [len(datas[0])]
+    with pytest.raises(LlitError, match="replay_fraction=1.0: expected a share in"):
+        make("er", replay_fraction=1.0)

@@ -21,6 +21,7 @@ METHODS: dict[str, str] = {
     "ewc": "llit_bench.methods.regularizers:EWC",
     "mas": "llit_bench.methods.regularizers:MAS",
     "agem": "llit_bench.methods.agem:AGEM",
+    "er": "llit_bench.methods.er:ER",
     "packnet": "llit_bench.methods.packnet:PackNet",
     "multitask": "llit_bench.methods.multitask:Multitask",
     "l2m": "llit_bench.methods.l2m:L2M",

@@ -1,0 +1,91 @@
+"""ER, experience replay: windows of finished tasks mixed into every training batch.
+
+Offline, replay is the baseline a continual method must beat: the data of past tasks is at hand,
+and the question is how much of it a method keeps. Continual World's "reservoir" keeps a fixed
+number of transitions per task and draws half of every batch from it; its "perfect memory" keeps
+everything. Here a task's memory is a set of window starts drawn uniformly (with the method's
+seed) when the task ends, or every step of it with `perfect_memory`; each batch takes
+`replay_fraction` of its windows from the memory (tasks equally likely), the rest from the task in
+training. Task-agnostic: nothing about the task reaches the policy at evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..data.windows import concat_batches, sample_windows, windows_at
+from .base import Method
+from .config import MethodConfig
+
+
+@dataclass(frozen=True)
+class ERConfig(MethodConfig):
+    memory_windows_per_task: int = 500
+    """window starts kept per finished task: 10k transitions at K = 20, Continual World's reservoir size per task (as A-GEM here)"""
+    perfect_memory: bool = False
+    """keep every step of every finished task (Continual World's "perfect memory") instead of the reservoir"""
+    replay_fraction: float = 0.5
+    """share of each batch drawn from the memory once a task has finished: Continual World's half"""
+
+    def __post_init__(self):
+        from ..errors import LlitError
+
+        if not 0.0 <= self.replay_fraction < 1.0:
+            raise LlitError(f"er: replay_fraction={self.replay_fraction}: expected a share in [0, 1)")
+        if self.memory_windows_per_task < 1:
+            raise LlitError(f"er: memory_windows_per_task={self.memory_windows_per_task}: expected at least 1")
+
+
+class ER(Method):
+    name = "er"
+    Config = ERConfig
+
+    def build(self):
+        self.memory: list[tuple] = []  # (TaskData, window starts)
+
+    def end_task(self, task, data):
+        starts = np.arange(len(data)) if self.cfg.perfect_memory else self.rng.integers(0, len(data), size=self.cfg.memory_windows_per_task)
+        self.memory.append((data, starts))
+
+    def replay_count(self) -> int:
+        """Windows of a batch drawn from the memory (0 until a task has finished)."""
+        return int(round(self.train_cfg.batch_size * self.cfg.replay_fraction)) if self.memory else 0
+
+    def sample(self):
+        B, K = self.train_cfg.batch_size, self.model_cfg.context
+        n_replay = self.replay_count()
+        batches = [sample_windows(self.data, B - n_replay, K, self.dims, self.norm, self.rng)]
+        if n_replay:
+            which = self.rng.integers(0, len(self.memory), size=n_replay)  # past tasks equally likely
+            for m in np.unique(which):
+                data, starts = self.memory[m]
+                s = starts[self.rng.integers(0, len(starts), size=int((which == m).sum()))]
+                batches.append(windows_at(data, s, K, self.dims, self.norm))
+        return concat_batches(batches) if len(batches) > 1 else batches[0]
+
+    def diagnostics(self):
+        """The memory a result must report (the paper's claim is about memory as well as success)."""
+        K = self.model_cfg.context
+        covered = []
+        for data, starts in self.memory:  # distinct dataset steps inside some stored window
+            end = data.starts[data.episode_of[starts]] + data.lengths[data.episode_of[starts]]  # windows stop at their episode's end
+            hit = np.zeros(len(data), dtype=bool)
+            for k in range(K):
+                idx = starts + k
+                hit[idx[idx < end]] = True
+            covered.append(int(hit.sum()))
+        return {
+            "memory": {
+                "windows_per_task": [int(len(s)) for _, s in self.memory],
+                "steps_stored_per_task": covered,
+                "replay_fraction": self.cfg.replay_fraction,
+            }
+        }
+
+    def extra_state(self):
+        return {"memory": [(d.dataset_id, s) for d, s in self.memory]}
+
+    def load_extra_state(self, state):
+        self.memory = [(self.ctx.datasets.by_id(i), s) for i, s in state["memory"]]
