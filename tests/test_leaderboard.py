@@ -183,7 +183,7 @@ def test_free_text_renders_as_plain_text_in_both_boards(submission, tmp_path):
     md, page = md_path.read_text(), html_path.read_text()
     row = next(ln for ln in md.splitlines() if ln.startswith("| finetune |"))
     assert "<script>" not in md and "<img" not in md and "&lt;script&gt;" in row
-    assert row.count(" | ") == 10  # eleven cells: every pipe in the text is escaped, none splits a cell
+    assert row.count(" | ") == 11  # twelve cells: every pipe in the text is escaped, none splits a cell
     assert "<script>" not in page and "<img" not in page and "&lt;img src=x onerror=alert(1)&gt;|cpu" in page
 
 
