@@ -177,6 +177,15 @@ def _cmd_grid(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _cmd_routing(args: argparse.Namespace) -> int:
+    from .leaderboard.validate import read_json
+    from .protocol.result import Result
+    from .protocol.routing import hijack_table
+
+    print(hijack_table(Result.from_dict(read_json(Path(args.result)))))
+    return 0
+
+
 def _cmd_methods(args: argparse.Namespace) -> int:
     from .methods import METHODS, field_docs, method_class
     from .methods.config import type_name
@@ -435,6 +444,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--keep", help="verify: run the rerun in this folder and keep it (resumable; default a temporary folder)")
     p.set_defaults(func=_cmd_leaderboard)
+
+    p = sub.add_parser("routing", help="a pool method's hijack report: where each task's final evaluation episodes were routed")
+    p.add_argument("result", help="a result.json of l2m or llit (protocol v4 code)")
+    p.set_defaults(func=_cmd_routing)
 
     p = sub.add_parser("methods", help="list methods, or one method's coefficients with their types, defaults and sources")
     p.add_argument("--show", metavar="NAME", help="one method's coefficients (what --set accepts)")

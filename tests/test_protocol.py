@@ -8,6 +8,7 @@ import pytest
 from llit_bench.errors import LlitError
 from llit_bench.methods import METHODS
 from llit_bench.protocol import Result, RunConfig, Stopped, compute_metrics, run
+from llit_bench.protocol.routing import hijack_table
 from llit_bench.provenance import NUMERIC_CPU_FLAGS
 
 from .conftest import run_cli
@@ -63,6 +64,8 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
         assert rt["first_trained"].count(None) < rt["keys"] and [len(k) for k in rt["final_main_keys"]] == [2, 2]
         assert [h["episodes"] for h in rt["final_hijacks"]] == [2, 2] and (run_dir / "routing.png").stat().st_size > 1000
         assert rt["hijacked"][1][1] is not None and rt["hijacked"][0][0] == 0.0  # task 0 trained alone: no later key yet
+        table = hijack_table(result).splitlines()
+        assert len(table) == 3 and table[1].startswith("faucet-close-v3") and table[2].split()[2:6] != ["0", "0", "0", "0"]
     if method.startswith("llit"):
         lang = result.method.config["language"]
         assert lang["level"] == "task" and set(lang["tasks"]) == set(result.sequence.tasks)

@@ -14,7 +14,7 @@ from llit_bench.eval.rollout import rounds
 from llit_bench.leaderboard.validate import result_problems
 from llit_bench.protocol import RunConfig, compute_metrics, run
 from llit_bench.protocol.metrics import as_matrix, p_standard_error
-from llit_bench.protocol.routing import RoutingLog, first_trained
+from llit_bench.protocol.routing import RoutingLog, first_trained, later_trainers
 from llit_bench.protocol.schedule import evaluation_cost, evaluation_schedule, schedule_of
 from llit_bench.protocol.spec import load_protocol
 from llit_bench.tasks import get_sequence
@@ -118,7 +118,10 @@ def test_routing_log_counts_hijacks_by_later_keys():
     assert log.state["untrained"] == [[0.0, 0.5, 0.0]]
     rep = log.report(["a", "b", "c"], train)
     assert rep["first_trained"] == ["a", "b", "c", None] and rep["final_main_keys"] == [[0, 2], [1, 3], [0, 0]]
-    assert rep["final_hijacks"][0] == {"task": "a", "episodes": 2, "hijacked": 1, "routed_to": {"a": 1, "c": 1}}
+    # a's first episode runs on its own key 0, which task c trained too (1 of its 8 selections): overwritten
+    assert later_trainers(train, 0, 0) == [2] and later_trainers(train, 1, 1) == []
+    assert rep["final_hijacks"][0] == {"task": "a", "episodes": 2, "hijacked": 1, "overwritten": 1, "routed_to": {"a": 1, "c": 1}}
+    assert rep["final_hijacks"][1]["overwritten"] == 0  # b runs on its own key 1 (no later trainer) and on an untrained one
     assert rep["final_hijacks"][2]["routed_to"] == {"a": 2} and rep["final_hijacks"][2]["hijacked"] == 0
     assert np.allclose(np.asarray(rep["evaluation"]).sum(1), 1.0)
 

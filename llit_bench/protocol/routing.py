@@ -8,7 +8,10 @@ query can select another task's key. Three task × key matrices say where routin
 - *evaluation*: the keys its closed-loop rollouts selected at the final evaluation, as fractions of
   steps; these rollouts are the success numbers.
 An episode is *hijacked* when the key it used most was first trained on a task after its own (the
-key's owner), and *untrained* when that key was never selected in training. `hijacked[e][i]` is
+key's owner), and *untrained* when that key was never selected in training. It is *overwritten*
+when its main key is its own (or an earlier task's) but a later task's training also selected
+that key (at least `SHARED` of that task's selections): the weights it runs on moved after its
+task ended, with no change of route. `hijacked[e][i]` is
 the fraction of task i's episodes at evaluation e that were hijacked (None where not evaluated).
 """
 
@@ -19,6 +22,16 @@ from typing import Any
 import numpy as np
 
 from ..eval import EvalResult
+
+SHARED = 0.01
+"""share of a task's training selections above which it counts as having trained a key"""
+
+
+def later_trainers(train_counts: np.ndarray, key: int, position: int) -> list[int]:
+    """Positions after `position` whose training selected `key` in at least SHARED of their batches."""
+    c = np.asarray(train_counts, dtype=float)
+    share = c[:, key] / c.sum(1).clip(min=1)
+    return [int(t) for t in range(position + 1, len(c)) if share[t] >= SHARED]
 
 
 def first_trained(train_counts: np.ndarray) -> np.ndarray:
@@ -69,12 +82,15 @@ class RoutingLog:
             for o in sorted(owners):
                 name = tasks[o] if o >= 0 else "untrained"
                 to[name] = to.get(name, 0) + 1
-            later = [o for o in owners if o > self.first_position[k]]
+            p0 = self.first_position[k]
+            later = [o for o in owners if o > p0]
+            overwritten = [x for x, o in zip(keys, owners) if 0 <= o <= p0 and later_trainers(counts, x, p0)]
             final_hijacks.append(
                 {
                     "task": eval_tasks[k],
                     "episodes": len(keys),
                     "hijacked": len(later),
+                    "overwritten": len(overwritten),
                     "routed_to": to,  # owner of each final episode's main key (its own task, earlier, later, untrained)
                 }
             )
@@ -88,3 +104,42 @@ class RoutingLog:
             "hijacked": self.state["hijacked"],
             "untrained": self.state["untrained"],
         }
+
+
+def hijack_table(result) -> str:
+    """The hijack report of a pool method's result, one line per task, recomputed from what the
+    result records (`routing.training`, `first_trained`, `final_main_keys`), with the content
+    similarity of the tasks that share a route where the method had language."""
+    diag = result.method.diagnostics or {}
+    rt = diag.get("routing")
+    if not rt or not rt.get("final_main_keys"):
+        from ..errors import LlitError
+
+        raise LlitError(f"{result.method.name}: the result records no routing (a pool method's result from protocol v4 code)")
+    tasks = result.sequence.tasks
+    counts = np.asarray(rt["training"], dtype=float)  # fractions per position: later_trainers reads shares
+    owner = [tasks.index(t) if t is not None else -1 for t in rt["first_trained"]]
+    content = np.asarray(diag.get("pool_usage", {}).get("content_similarity") or [], dtype=float)
+    final = result.success_matrix.success[-1]
+    lines = [f"{'task':28s} {'final':>5s} {'own':>4s} {'earlier':>7s} {'later':>5s} {'untrained':>9s} {'overwritten':>11s}  routed to"]
+    for k, keys in enumerate(rt["final_main_keys"]):
+        p0 = tasks.index(list(dict.fromkeys(tasks))[k])  # the position of its first occurrence
+        own = [x for x in keys if owner[x] == p0]
+        earlier = [x for x in keys if 0 <= owner[x] < p0]
+        later = [x for x in keys if owner[x] > p0]
+        untrained = [x for x in keys if owner[x] == -1]
+        over = [x for x in own + earlier if later_trainers(counts, x, p0)]
+        to: dict[int, int] = {}
+        for x in keys:
+            to[owner[x]] = to.get(owner[x], 0) + 1
+        dest = ", ".join(
+            (tasks[o].split("/")[-1] if o >= 0 else "untrained")
+            + f" {n}"
+            + (f" (cos {content[p0, o]:.2f})" if o >= 0 and o != p0 and content.size else "")
+            for o, n in sorted(to.items(), key=lambda kv: -kv[1])
+        )
+        name = tasks[p0].split("/")[-1]
+        lines.append(
+            f"{name:28s} {final[p0]:5.2f} {len(own):4d} {len(earlier):7d} {len(later):5d} {len(untrained):9d} {len(over):11d}  {dest}"
+        )
+    return "\n".join(lines)
