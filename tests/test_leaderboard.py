@@ -342,3 +342,22 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
         runs_of(str(tmp_path / "nothing-*.json"))
     out = run_cli(["leaderboard", "compare", str(subs / "agem-smoke-smoke.json"), str(subs / "finetune-smoke-smoke.json")], tmp_path)
     assert out.returncode == 0 and out.stdout.startswith("agem − finetune on smoke · smoke v") and "sign-flip p" in out.stdout
+
+
+def test_committed_preview_board_rebuilds_and_says_it_is_one(tmp_path):
+    """The cw10 lite v4 preview (seed 0 only) rebuilds byte for byte, marked as a preview."""
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    preview = repo / "leaderboards" / "preview"
+    subs = preview / "submissions"
+    if not any(subs.glob("*.json")):
+        pytest.skip("no committed preview submissions")
+    with pytest.raises(LlitError, match="a submission needs at least 3"):
+        build(subs, tmp_path / "strict", repo / "datasets")  # one seed is not a board
+    written = build(subs, tmp_path, repo / "datasets", html_page=True, records=repo / "leaderboards" / "verifications", min_seeds=1)
+    md = next(p for p in written if p.suffix == ".md")
+    assert "**Preview, not a leaderboard**" in md.read_text()
+    for path in written:
+        if path.suffix != ".png":
+            assert path.read_bytes() == (preview / path.name).read_bytes(), f"{preview / path.name} differs from a fresh build"
