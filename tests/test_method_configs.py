@@ -50,8 +50,9 @@ def test_overrides_are_checked_and_resolved():
 
 def test_every_committed_result_rebuilds_its_method_config():
     """`from_record` reads back what every committed run recorded: the same coefficients, typed."""
-    subs = sorted((REPO / "leaderboards" / "submissions").glob("*.json"))
-    assert len(subs) >= 20
+    lb = REPO / "leaderboards"
+    subs = sorted([*(lb / "submissions").glob("*.json"), *(lb / "archive" / "lite-v3" / "submissions").glob("*.json")])
+    assert len(subs) >= 24  # the smoke board's 12 and the archived cw10 lite v3 board's 12
     for path in subs:
         for run_ in json.loads(path.read_text())["runs"]:
             cfg = from_record(run_["method"]["name"], run_["method"]["config"])
