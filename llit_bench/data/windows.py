@@ -165,6 +165,18 @@ def make_batch(data: TaskData, idx: np.ndarray, mask: np.ndarray, dims: Sequence
     )
 
 
+def memory_windows(memory: list, n: int, K: int, dims: SequenceDims, norm: StateNormalizer, rng: np.random.Generator) -> Batch:
+    """n windows from an episodic memory [(TaskData, window starts)], its tasks equally likely
+    (A-GEM's reference batch, ER's replayed share)."""
+    which = rng.integers(0, len(memory), size=n)
+    batches = []
+    for m in np.unique(which):
+        data, starts = memory[m]
+        s = starts[rng.integers(0, len(starts), size=int((which == m).sum()))]
+        batches.append(windows_at(data, s, K, dims, norm))
+    return concat_batches(batches)
+
+
 def concat_batches(batches: list[Batch]) -> Batch:
     """One batch from several (multitask and replay mix tasks in a batch)."""
     return Batch(**{f: torch.cat([getattr(b, f) for b in batches]) for f in Batch.__dataclass_fields__})

@@ -72,7 +72,7 @@ def summarise(sub: dict, references: dict | None = None, records: Path | None = 
     verified = [v for r in sub["runs"] if (v := verification_of(r, records)) is not None]
     exact = all(v["run"]["exact"] for v in verified)
     row["verified"] = f"{len(verified)}/{len(runs)}" + (" exact" if exact else "") if verified else "no"
-    se = [p_standard_error(r.success_matrix.success[-1], _final_episodes(r)) for r in runs]
+    se = [p_standard_error(r.success_matrix.success[-1], r.episode_counts()[-1]) for r in runs]
     row["P_se"] = float(np.sqrt(np.sum(np.square(se))) / len(se))  # of the mean over seeds, from episodes alone
     # the curve: evaluations of every task (v4's probes evaluate one task)
     mats = [as_matrix(r.success_matrix.success) for r in runs]
@@ -80,11 +80,6 @@ def summarise(sub: dict, references: dict | None = None, records: Path | None = 
     steps = np.asarray(runs[0].success_matrix.steps)[full]
     row["curve"] = (steps, np.mean([m[full].mean(axis=1) for m in mats], axis=0))
     return row
-
-
-def _final_episodes(r: Result) -> list[int]:
-    sm = r.success_matrix
-    return sm.episodes[-1] if sm.episodes else [r.protocol.spec["eval_episodes"]] * len(sm.tasks)
 
 
 def md(text: object) -> str:

@@ -119,20 +119,13 @@ def compare(runs_a: list[Result], runs_b: list[Result], references: dict | None 
     return out
 
 
-def episode_counts(run: Result) -> list[list[int]]:
-    """(E, T) episodes of every entry: the matrix's own record (checked by validation against the
-    protocol's schedule), or for results before v4 the protocol's one count."""
-    sm = run.success_matrix
-    return sm.episodes or [[run.protocol.spec["eval_episodes"]] * len(sm.tasks) for _ in sm.steps]
-
-
 def _episode_noise(runs_a: list[Result], runs_b: list[Result], metric: str) -> float:
     """Binomial standard error of the mean difference A − B over the seeds from the episodes alone:
     what the difference would scatter by if every seed were rerun on fresh goals."""
     var = 0.0
     for r in runs_a + runs_b:
         sm, delta = r.success_matrix, r.protocol.spec["steps_per_task"]
-        counts = episode_counts(r)
+        counts = r.episode_counts()
         se = p_standard_error(sm.success[-1], counts[-1]) if metric == "P" else f_standard_error(sm.success, sm.steps, delta, counts)
         var += se**2
     return float(np.sqrt(var) / len(runs_a))

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
-from ..data.windows import concat_batches, windows_at
+from ..data.windows import memory_windows
 from ..models.dt import dt_loss
 from .base import Method
 from .config import MethodConfig
@@ -37,14 +36,7 @@ class AGEM(Method):
         self.memory.append((data, self.rng.integers(0, len(data), size=n)))
 
     def memory_batch(self):
-        B, K = self.train_cfg.batch_size, self.model_cfg.context
-        which = self.rng.integers(0, len(self.memory), size=B)
-        batches = []
-        for m in np.unique(which):
-            data, starts = self.memory[m]
-            s = starts[self.rng.integers(0, len(starts), size=int((which == m).sum()))]
-            batches.append(windows_at(data, s, K, self.dims, self.norm))
-        return concat_batches(batches)
+        return memory_windows(self.memory, self.train_cfg.batch_size, self.model_cfg.context, self.dims, self.norm, self.rng)
 
     def before_step(self):
         if not self.memory:

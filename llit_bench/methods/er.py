@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..data.windows import concat_batches, sample_windows, windows_at
+from ..data.windows import concat_batches, memory_windows, sample_windows
 from .base import Method
 from .config import MethodConfig
 
@@ -56,14 +56,10 @@ class ER(Method):
     def sample(self):
         B, K = self.train_cfg.batch_size, self.model_cfg.context
         n_replay = self.replay_count()
-        batches = [sample_windows(self.data, B - n_replay, K, self.dims, self.norm, self.rng)]
-        if n_replay:
-            which = self.rng.integers(0, len(self.memory), size=n_replay)  # past tasks equally likely
-            for m in np.unique(which):
-                data, starts = self.memory[m]
-                s = starts[self.rng.integers(0, len(starts), size=int((which == m).sum()))]
-                batches.append(windows_at(data, s, K, self.dims, self.norm))
-        return concat_batches(batches) if len(batches) > 1 else batches[0]
+        current = sample_windows(self.data, B - n_replay, K, self.dims, self.norm, self.rng)
+        if not n_replay:
+            return current
+        return concat_batches([current, memory_windows(self.memory, n_replay, K, self.dims, self.norm, self.rng)])
 
     def diagnostics(self):
         """The memory a result must report (the paper's claim is about memory as well as success)."""

@@ -114,6 +114,12 @@ class Result:
         """(sequence, protocol id, protocol version): what two results must share to be compared."""
         return self.sequence.name, self.protocol.id, self.protocol.version
 
+    def episode_counts(self) -> list[list[int]]:
+        """(E, T) episodes of every entry: the matrix's own record (validation checks it against the
+        protocol's schedule), or for results before v4 the protocol's one count everywhere."""
+        sm = self.success_matrix
+        return sm.episodes or [[self.protocol.spec["eval_episodes"]] * len(sm.tasks) for _ in sm.steps]
+
     # -- JSON -----------------------------------------------------------------------------------
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Result:

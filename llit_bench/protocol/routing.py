@@ -34,6 +34,20 @@ def later_trainers(train_counts: np.ndarray, key: int, position: int) -> list[in
     return [int(t) for t in range(position + 1, len(c)) if share[t] >= SHARED]
 
 
+def classify(keys: list[int], owner, position: int, train_counts) -> dict[str, list[int]]:
+    """The main keys of a task's episodes by their owner (`first_trained`) relative to the task's
+    position: own, earlier, later (hijacked), untrained; and overwritten (own or earlier keys that a
+    later task trained too)."""
+    out = {
+        "own": [x for x in keys if owner[x] == position],
+        "earlier": [x for x in keys if 0 <= owner[x] < position],
+        "later": [x for x in keys if owner[x] > position],
+        "untrained": [x for x in keys if owner[x] == -1],
+    }
+    out["overwritten"] = [x for x in out["own"] + out["earlier"] if later_trainers(train_counts, x, position)]
+    return out
+
+
 def first_trained(train_counts: np.ndarray) -> np.ndarray:
     """(M,) the first sequence position whose training selected each key; -1 for a key never trained."""
     trained = np.asarray(train_counts) > 0  # (T, M)
@@ -82,15 +96,13 @@ class RoutingLog:
             for o in sorted(owners):
                 name = tasks[o] if o >= 0 else "untrained"
                 to[name] = to.get(name, 0) + 1
-            p0 = self.first_position[k]
-            later = [o for o in owners if o > p0]
-            overwritten = [x for x, o in zip(keys, owners) if 0 <= o <= p0 and later_trainers(counts, x, p0)]
+            c = classify(keys, owner, self.first_position[k], counts)
             final_hijacks.append(
                 {
                     "task": eval_tasks[k],
                     "episodes": len(keys),
-                    "hijacked": len(later),
-                    "overwritten": len(overwritten),
+                    "hijacked": len(c["later"]),
+                    "overwritten": len(c["overwritten"]),
                     "routed_to": to,  # owner of each final episode's main key (its own task, earlier, later, untrained)
                 }
             )
@@ -124,11 +136,7 @@ def hijack_table(result) -> str:
     lines = [f"{'task':28s} {'final':>5s} {'own':>4s} {'earlier':>7s} {'later':>5s} {'untrained':>9s} {'overwritten':>11s}  routed to"]
     for k, keys in enumerate(rt["final_main_keys"]):
         p0 = tasks.index(list(dict.fromkeys(tasks))[k])  # the position of its first occurrence
-        own = [x for x in keys if owner[x] == p0]
-        earlier = [x for x in keys if 0 <= owner[x] < p0]
-        later = [x for x in keys if owner[x] > p0]
-        untrained = [x for x in keys if owner[x] == -1]
-        over = [x for x in own + earlier if later_trainers(counts, x, p0)]
+        c = classify(keys, owner, p0, counts)
         to: dict[int, int] = {}
         for x in keys:
             to[owner[x]] = to.get(owner[x], 0) + 1
@@ -140,6 +148,6 @@ def hijack_table(result) -> str:
         )
         name = tasks[p0].split("/")[-1]
         lines.append(
-            f"{name:28s} {final[p0]:5.2f} {len(own):4d} {len(earlier):7d} {len(later):5d} {len(untrained):9d} {len(over):11d}  {dest}"
+            f"{name:28s} {final[p0]:5.2f} {len(c['own']):4d} {len(c['earlier']):7d} {len(c['later']):5d} {len(c['untrained']):9d} {len(c['overwritten']):11d}  {dest}"
         )
     return "\n".join(lines)

@@ -29,7 +29,7 @@ from ..tasks import get_sequence, get_task
 from .metrics import compute_metrics, p_standard_error
 from .result import RESULT_SCHEMA_VERSION, MethodRecord, ProtocolRecord, Result, SequenceRecord, SuccessMatrix
 from .routing import RoutingLog
-from .schedule import Evaluation, evaluation_schedule
+from .schedule import Evaluation, evaluation_schedule, positions_of
 from .spec import Protocol, load_protocol
 
 SLOTS_PER_TASK = 10
@@ -187,7 +187,7 @@ def prepare(cfg: RunConfig, proto: Protocol | None = None) -> PreparedRun:
     timing["sequence_setup_seconds"] = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
 
     eval_tasks = list(dict.fromkeys(tasks))
-    position_of = [eval_tasks.index(t) for t in tasks]
+    position_of = positions_of(tasks)
     return PreparedRun(
         cfg=cfg,
         proto=proto,
