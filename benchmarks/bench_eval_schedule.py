@@ -2,8 +2,8 @@
 
     python benchmarks/bench_eval_schedule.py
 
-Every kind of evaluation the two schedules hold is timed once on the same pool of env workers
-with the same (untrained) model, as a run makes them: Meta-World episodes never end early, so an
+Every kind of evaluation the two schedules hold is timed REPEATS times, after one untimed warm-up
+evaluation, on the same pool of env workers with the same (untrained) model, as a run makes them: Meta-World episodes never end early, so an
 evaluation's cost does not depend on the policy. The schedule's counts of each kind
 (`protocol/schedule.py`) then give each protocol's evaluation time per cw10 run, and with a
 measured training time (BENCHMARKS.md: the v3 finetune run) the ratio of wall times. Writes
@@ -33,6 +33,7 @@ from llit_bench.provenance import atomic_write_text, hardware, package_versions
 from llit_bench.tasks import get_sequence, get_task
 
 OUT = Path(__file__).parent / "results" / "eval_schedule.json"
+REPEATS = 3  # timings per kind; the median goes into the per-run total
 
 
 def main() -> None:
@@ -51,24 +52,34 @@ def main() -> None:
     shapes = sorted({k for c in kinds.values() for k in c})
     largest = max(shapes, key=sum)
     pool = EnvPool.for_episodes(evaluation_episodes(tasks, [max(s) for s in zip(*shapes)], 0, 200), per_task=SLOTS_PER_TASK, workers=2)
-    seconds = {}
+    seconds: dict[tuple, float] = {}
+    timings: dict[tuple, list[float]] = {}
     try:
-        for shape in shapes:  # task 0 stands for the current task: its counts first
-            counts = sorted(shape, reverse=True)
-            eps = evaluation_episodes(tasks, list(counts), 0, 200)
-            t0 = time.perf_counter()
-            evaluate(pool, eps, method.act, dims, norm, 20, 1.0)
-            seconds[shape] = time.perf_counter() - t0
-            print(f"{sum(shape):4d} episodes {str(counts):40s} {seconds[shape]:7.1f} s", file=sys.stderr)
+        # Warm-up: the first evaluation pays for the workers' first resets and torch's first calls.
+        evaluate(pool, evaluation_episodes(tasks, [1] * len(tasks), 0, 200), method.act, dims, norm, 20, 1.0)
+        for _ in range(REPEATS):  # interleaved, so a drift in the machine's load hits every kind alike
+            for shape in shapes:  # task 0 stands for the current task: its counts first
+                counts = sorted(shape, reverse=True)
+                eps = evaluation_episodes(tasks, list(counts), 0, 200)
+                t0 = time.perf_counter()
+                evaluate(pool, eps, method.act, dims, norm, 20, 1.0)
+                timings.setdefault(shape, []).append(time.perf_counter() - t0)
+                print(f"{sum(shape):4d} episodes {str(counts):40s} {timings[shape][-1]:7.1f} s", file=sys.stderr)
+        seconds = {s: float(np.median(t)) for s, t in timings.items()}
     finally:
         pool.close()
     total = {name: sum(n * seconds[s] for s, n in c.items()) for name, c in kinds.items()}
     v3_train = 1248.1  # s, train_seconds of leaderboards/archive/lite-v3/results/finetune-seed0.json
     out = {
-        "what": "evaluation time of one cw10 run under lite v3 and lite v4, from each kind of evaluation timed once in this run",
+        "what": f"evaluation time of one cw10 run under lite v3 and lite v4, from each kind of evaluation timed {REPEATS} times in this run after a warm-up (median)",
         "evaluations": {
             name: [
-                {"episodes_per_task": sorted(s, reverse=True), "count": n, "seconds_each": round(seconds[s], 2)}
+                {
+                    "episodes_per_task": sorted(s, reverse=True),
+                    "count": n,
+                    "seconds_each": round(seconds[s], 2),
+                    "timings": [round(t, 2) for t in timings[s]],
+                }
                 for s, n in sorted(c.items())
             ]
             for name, c in kinds.items()

@@ -1,5 +1,8 @@
 """Unit checks of the baselines' mechanics on a real smoke dataset."""
 
+import math
+
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -342,3 +345,263 @@ def test_er_replays_the_stored_windows_of_finished_tasks(setup):
     assert perfect.diagnostics()["memory"]["steps_stored_per_task"] == [len(datas[0])]
     with pytest.raises(LlitError, match="replay_fraction=1.0: expected a share in"):
         make("er", replay_fraction=1.0)
+
+
+# -- HAT, CoTASP: unit masks ------------------------------------------------------------------------
+def _block_rows(m, used_units):
+    """c_fc rows, c_proj columns of block 0 for MLP units `used_units`, and its query rows."""
+    b = m.model.blocks[0]
+    return b.mlp.c_fc.weight[used_units].detach().clone(), b.mlp.c_proj.weight[:, used_units].detach().clone()
+
+
+def test_hat_masks_exactly_the_updates_of_units_past_tasks_used(setup):
+    datas, make = setup
+    m = make("hat")
+    d = m.model_cfg.n_embd
+    m.begin_task(0, datas[0], 3)
+    for _ in range(3):
+        m.train_step()
+    m.end_task(0, datas[0])
+    assert torch.equal(m.used, torch.sigmoid(m.cfg.s_max * m.embedding[0]).detach())  # the cumulative mask is a_0 at s_max
+    used = torch.zeros_like(m.used)  # a hand-made past: block 0's first 100 MLP units and keys 0-9 used
+    used[0, 2 * d : 2 * d + 100] = 1.0
+    used[0, :10] = 1.0
+    m.used = used
+    m.begin_task(1, datas[1], 3)
+    b = m.model.blocks[0]
+    ff_used, ff_free = torch.arange(100), torch.arange(100, 4 * d)
+    before = {n: p.detach().clone() for n, p in m.model.named_parameters()}
+    for _ in range(3):
+        m.train_step()
+    after = dict(m.model.named_parameters())
+    assert torch.equal(after["blocks.0.mlp.c_fc.weight"][ff_used], before["blocks.0.mlp.c_fc.weight"][ff_used])
+    assert torch.equal(after["blocks.0.mlp.c_proj.weight"][:, ff_used], before["blocks.0.mlp.c_proj.weight"][:, ff_used])
+    assert not torch.equal(after["blocks.0.mlp.c_fc.weight"][ff_free], before["blocks.0.mlp.c_fc.weight"][ff_free])
+    attn = after["blocks.0.attn.c_attn.weight"]
+    assert torch.equal(attn[:d], before["blocks.0.attn.c_attn.weight"][:d])  # queries: ungated, frozen after task 0
+    assert torch.equal(attn[d : d + 10], before["blocks.0.attn.c_attn.weight"][d : d + 10])  # used keys
+    assert not torch.equal(attn[d + 10 : 2 * d], before["blocks.0.attn.c_attn.weight"][d + 10 : 2 * d])  # free keys
+    for n in ("embed_state.weight", "predict_action.weight", "ln_f.weight", "blocks.0.mlp.c_proj.bias"):
+        assert torch.equal(after[n], before[n]), n  # the residual stream's writers: first task only
+    assert b.mlp.c_fc.weight.requires_grad and not m.model.embed_state.weight.requires_grad
+
+
+def test_hat_anneals_the_slope_and_regularises_capacity_as_the_paper(setup):
+    datas, make = setup
+    m = make("hat", anneal_steps=5)
+    m.begin_task(0, datas[0], 10)
+    slopes = []
+    for _ in range(6):
+        slopes.append(m.slope())
+        m.steps_in_task += 1
+    assert slopes[0] == pytest.approx(1 / 400) and slopes[4] == pytest.approx(400) and slopes[5] == pytest.approx(1 / 400)
+    assert slopes[2] == pytest.approx(1 / 400 + (400 - 1 / 400) / 2)
+    m.used = torch.zeros_like(m.used)
+    m.used[0, :384] = 1.0
+    m.train_mask = torch.full_like(m.used, 0.5)
+    free = (1 - m.used).sum()
+    assert m.penalty(None, None).item() == pytest.approx(0.75 * 0.5 * free.item() / free.item())  # c · Σ a(1-a<t) / Σ(1-a<t)
+    # gradient compensation: s_max / s · (cosh(clamp(s e)) + 1) / (cosh(e) + 1)
+    m.s = 2.0
+    with torch.no_grad():
+        m.embedding.zero_()
+        m.embedding[0, 0, 0] = 0.5
+    m.embedding.grad = torch.ones_like(m.embedding)
+    m.scaling.set_used(None)
+    m.before_step()
+    want = 400 / 2.0 * (math.cosh(1.0) + 1) / (math.cosh(0.5) + 1)
+    assert m.embedding.grad[0, 0, 0].item() == pytest.approx(want, rel=1e-5) and m.embedding.grad[0, 0, 1].item() == pytest.approx(200.0)
+
+
+def test_hat_evaluates_each_task_with_its_own_mask_and_unseen_ones_with_the_union(setup):
+    datas, make = setup
+    m = make("hat")
+    m.begin_task(0, datas[0], 2)
+    m.train_step()
+    masks = m.eval_masks()
+    assert torch.allclose(masks[0], torch.sigmoid(400 * m.embedding[0]).detach())
+    assert torch.allclose(masks[1], masks[0])  # task 1 not trained yet: everything trained so far (here a_0)
+    assert m.diagnostics()["masks"]["units_per_block"] == 6 * m.model_cfg.n_embd
+
+
+def test_cotasp_prompt_is_the_lasso_solution_for_a_known_dictionary():
+    from llit_bench.methods.cotasp import lasso_code
+
+    rng = np.random.default_rng(0)
+    Q, _ = np.linalg.qr(rng.normal(size=(384, 6)))
+    D = Q.T  # 6 orthonormal atoms
+    e = rng.normal(size=(1, 384))
+    e /= np.linalg.norm(e)
+    lam = 0.01
+    c = D @ e[0]
+    want = np.sign(c) * np.maximum(np.abs(c) - lam, 0.0)  # orthonormal atoms: the soft threshold of D e at lambda
+    assert (want != 0).sum() not in (0, 6)  # the case has both kept and zeroed atoms
+    np.testing.assert_allclose(lasso_code(e, D, lam), want, atol=1e-8)
+
+
+def test_cotasp_dictionary_update_is_mairals_block_coordinate_step():
+    from llit_bench.methods.cotasp import update_dictionary
+
+    D = np.array([[1.0, 0.0]])
+    e, a = np.array([[0.2, 0.4]]), np.array([[0.5]])
+    new = update_dictionary(D, e, a, a.T @ a, e.T @ a, 1.0, np.random.default_rng(0))
+    np.testing.assert_allclose(new, [[0.4, 0.8]])  # D + (B - A D) / A = [1, 0] + ([0.1, 0.2] - [0.25, 0]) / 0.25
+    np.testing.assert_allclose(a @ new, e)  # one sample, one atom: reconstructed exactly
+    far = update_dictionary(D, 3 * e, a, a.T @ a, 3 * e.T @ a, 1.0, np.random.default_rng(0))
+    assert np.linalg.norm(far[0]) == pytest.approx(1.0)  # projected onto the ball of radius c
+
+
+def test_cotasp_step_mask_passes_gradients_straight_through():
+    from llit_bench.methods.cotasp import step_ste
+
+    a = torch.tensor([-0.5, 0.0, 0.3, 0.9, 1.5], requires_grad=True)
+    m = step_ste(a)
+    assert m.tolist() == [0.0, 0.0, 1.0, 1.0, 1.0]
+    m.sum().backward()
+    assert a.grad.tolist() == [0.0, 0.0, 1.0, 1.0, 0.0]
+
+
+def test_cotasp_trains_weights_then_alpha_and_protects_past_units(setup):
+    datas, make = setup
+    m = make("cotasp", theta_steps=2, alpha_steps=1)
+    m.begin_sequence(datas)
+    assert m.descriptions[0].startswith("The robot pushes the faucet")  # human.json's task-level text
+    m.begin_task(0, datas[0], 3)
+    code0 = m.alpha[0].detach().clone()
+    assert torch.allclose(code0, m.sparse_code(0)) and 0 < (code0 > 0).float().mean() < 1
+    w0 = m.model.blocks[0].mlp.c_fc.weight.detach().clone()
+    m.train_step()
+    m.train_step()  # two weight steps: alpha stays the code
+    assert torch.equal(m.alpha[0], code0) and not torch.equal(m.model.blocks[0].mlp.c_fc.weight, w0)
+    w1 = {n: p.detach().clone() for n, p in m.model.named_parameters()}
+    m.train_step()  # the alpha step: only alpha[0] moves
+    assert not torch.equal(m.alpha[0], code0) and torch.equal(m.alpha[1], torch.zeros_like(m.alpha[1]))
+    assert all(torch.equal(p, w1[n]) for n, p in m.model.named_parameters())
+    D0 = [D.copy() for D in m.dictionary]
+    m.end_task(0, datas[0])
+    assert torch.equal(m.used, (m.alpha[0] > 0).float()) and m.dict_updates == 1
+    assert not np.array_equal(D0[0], m.dictionary[0])
+    used_ff = (m.used[0, 2 * m.model_cfg.n_embd :] > 0).nonzero().flatten()
+    m.begin_task(1, datas[1], 3)
+    assert torch.allclose(m.alpha[1], m.sparse_code(1))  # the next prompt: its description over the updated D
+    before = m.model.blocks[0].mlp.c_fc.weight.detach().clone()
+    m.train_step()
+    assert torch.equal(m.model.blocks[0].mlp.c_fc.weight[used_ff], before[used_ff])  # task 0's units keep their weights
+    assert m.diagnostics()["masks"]["overlap"][1][1] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    ("name", "dict_updates", "alpha_moves"),
+    [("cotasp-d-frozen", 0, True), ("cotasp-alpha-frozen", 1, False), ("cotasp-both-frozen", 0, False)],
+)
+def test_cotasp_ablations_freeze_what_they_name(name, dict_updates, alpha_moves, setup):
+    datas, make = setup
+    m = make(name, theta_steps=1, alpha_steps=1)
+    m.begin_sequence(datas)
+    m.begin_task(0, datas[0], 2)
+    code0 = m.alpha[0].detach().clone()
+    m.train_step()
+    m.train_step()
+    assert (not torch.equal(m.alpha[0], code0)) == alpha_moves
+    m.end_task(0, datas[0])
+    assert m.dict_updates == dict_updates and m.setting == "task-descriptor"
+
+
+def test_cotasp_lazy_dictionary_stops_after_half_the_sequence(setup):
+    datas, make = setup
+    m = make("cotasp-lazy-d", theta_steps=1, alpha_steps=0)
+    m.begin_sequence(datas)
+    for t in range(2):
+        m.begin_task(t, datas[t], 1)
+        m.train_step()
+        m.end_task(t, datas[t])
+    assert m.dict_updates == 1  # 2 tasks: only task 0 (the first half) updated D
+
+
+# -- VCL ----------------------------------------------------------------------------------------------
+def test_vcl_kl_is_the_closed_form():
+    from llit_bench.methods.vcl import gaussian_kl
+
+    t = torch.tensor
+    assert gaussian_kl(t([1.0]), t([0.0]), t([0.0]), t([0.0])).item() == pytest.approx(0.5)
+    # q = N(0.5, 0.25), p = N(0, 1): (ln 4 - 1 + 0.25 + 0.25) / 2
+    assert gaussian_kl(t([0.5]), t([math.log(0.25)]), t([0.0]), t([0.0])).item() == pytest.approx((math.log(4) - 0.5) / 2)
+    assert gaussian_kl(t([0.3, -1.0]), t([-2.0, 1.0]), t([0.3, -1.0]), t([-2.0, 1.0])).item() == pytest.approx(0.0, abs=1e-7)
+
+
+def test_vcl_samples_by_local_reparameterisation_and_anchors_to_the_last_posterior(setup):
+    from llit_bench.methods.vcl import BayesLinear
+
+    datas, make = setup
+    m = make("vcl")
+    assert not any(type(mod) is torch.nn.Linear for mod in m.model.modules())  # every linear layer is Bayesian
+    layer = m.model.predict_action
+    x = torch.randn(1, 128).expand(20000, 128)
+    layer.train()
+    out = layer(x)
+    var = (x[:1] ** 2) @ layer.weight_logvar.exp().T + layer.bias_logvar.exp()
+    assert torch.allclose(out.mean(0), layer.weight @ x[0] + layer.bias, atol=4 * var.sqrt().max().item() / 100)
+    assert torch.allclose(out.var(0), var[0], rtol=0.05)
+    layer.eval()
+    assert torch.equal(layer(x[:1]), torch.nn.functional.linear(x[:1], layer.weight, layer.bias))  # evaluation: the means
+    m.begin_task(0, datas[0], 2)
+    m.train_step()
+    assert m.penalty(None, None).item() == 0.0  # Continual World: no KL on the first task
+    m.end_task(0, datas[0])
+    m.begin_task(1, datas[1], 2)
+    assert m.kl().item() == pytest.approx(0.0, abs=1e-3)  # the prior is the posterior the task ended with
+    assert all(not p.requires_grad for n, p in m.model.named_parameters() if "ln" in n or "embed_timestep" in n)
+    m.train_step()
+    assert m.penalty(None, None).item() > 0 and isinstance(m.model.blocks[0].mlp.c_fc, BayesLinear)
+    assert m.diagnostics()["posterior"]["parameters"] == sum(p.numel() for mod in m.bayes for p in (mod.weight, mod.bias))
+
+
+# -- ER-clone, L2P -----------------------------------------------------------------------------------
+def test_er_clone_replays_the_previous_models_actions(setup):
+    from llit_bench.models.dt import dt_loss
+
+    datas, make = setup
+    m = make("er-clone", dropout=0.0, memory_windows_per_task=16)
+    m.begin_task(0, datas[0], 3)
+    for _ in range(3):
+        m.train_step()
+    m.end_task(0, datas[0])
+    assert m.teacher is not None and not m.teacher.training
+    m.begin_task(1, datas[1], 3)
+    batch = m.sample()
+    n = m.replay_count()
+    assert n == 4
+    m.model.eval()
+    pred = m.model(batch.states, batch.actions, batch.rtg, batch.timesteps)[0]  # the model is still the teacher
+    cur = slice(0, batch.states.shape[0] - n)
+    current = dt_loss(pred[cur], type(batch)(**{f: getattr(batch, f)[cur] for f in batch.__dataclass_fields__}))
+    share = batch.mask[cur].sum() / batch.mask.sum()
+    assert m.action_loss(pred, batch).item() == pytest.approx((current * share).item(), rel=1e-5)  # replayed rows: zero error
+    assert dt_loss(pred, batch).item() > m.action_loss(pred, batch).item()  # ER's expert targets differ from the clone's
+
+
+def test_l2p_selects_the_prompts_whose_keys_match_and_prefixes_them(setup):
+    from llit_bench.models.pool import PromptPool
+
+    pool = PromptPool(size=8, length=2, top_n=2, n_embd=4, key_dim=8)
+    with torch.no_grad():
+        pool.keys.copy_(torch.eye(8) * torch.arange(1.0, 9.0)[:, None])  # key j points along axis j (its length must not matter)
+    q = torch.zeros(2, 8)
+    q[0, 2], q[0, 3], q[0, 5] = 1.0, 0.5, 0.2
+    q[1, 6] = 3.0
+    idx, sim = pool.select(q)
+    assert idx[0].tolist() == [2, 3] and idx[1, 0].item() == 6 and sim.shape == (2, 2)
+    assert sim[0, 0].item() == pytest.approx(1.0 / math.sqrt(1 + 0.25 + 0.04))
+    assert torch.equal(pool.prompt(idx)[0], torch.cat([pool.prompts[2], pool.prompts[3]]))
+    datas, make = setup
+    m = make("l2p", dropout=0.0, backbone="first-task")
+    m.begin_task(1, datas[1], 2)
+    b = m.sample()
+    pred = m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, None)
+    assert pred.shape == b.actions.shape and m.last_selection.shape == (b.states.shape[0],)
+    with torch.no_grad():
+        m.pool.prompts.add_(torch.randn_like(m.pool.prompts))  # (a constant shift would vanish in the LayerNorms)
+    assert not torch.allclose(m.forward_eval(b.states, b.actions, b.rtg, b.timesteps, None), pred)  # the prompts reach the actions
+    before = [p.detach().clone() for p in m.model.parameters()]
+    m.train_step()
+    assert all(torch.equal(a, p) for a, p in zip(before, m.model.parameters()))  # after task 0 only keys and prompts train

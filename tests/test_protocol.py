@@ -40,7 +40,7 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     assert {k: result.metrics[k] for k in "PFG"} == compute_metrics(sm.success, sm.steps, 40)  # numbers follow from the matrix
     assert sm.episodes == [[2, 2]] * 4  # smoke keeps the old schedule: every task, 2 episodes, every evaluation
     assert all(d["in_manifest"] for d in result.datasets) and len(result.datasets[0]["sha256"]) == 64
-    assert result.method.task_aware == (method in ("packnet", "multitask")) and result.method.joint == (method == "multitask")
+    assert result.method.task_aware == (method in ("packnet", "multitask", "hat")) and result.method.joint == (method == "multitask")
     assert result.timing["train_steps_per_s"] and result.package_versions["torch"].startswith("2.13")
     # the language stack's versions and the CPU's identity: what a rerun elsewhere needs to compare
     assert result.package_versions["sentence-transformers"] != "absent" and "transformers" in result.package_versions
@@ -50,12 +50,13 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     run_dir = tmp_path / "runs" / "smoke" / "smoke" / method / "seed0"
     assert Result.from_json((run_dir / "result.json").read_text()) == result  # the file holds exactly the returned result
     assert (run_dir / "success.png").stat().st_size > 1000 and (run_dir / "checkpoint.pt").exists()
-    assert result.method.uses_language == method.startswith("llit")
-    expected = {"packnet": "task-aware", "multitask": "joint"}.get(
-        method, "task-descriptor" if method.startswith("llit") else "task-agnostic"
+    descriptor = method.startswith(("llit", "cotasp"))
+    assert result.method.uses_language == descriptor
+    expected = {"packnet": "task-aware", "hat": "task-aware", "multitask": "joint"}.get(
+        method, "task-descriptor" if descriptor else "task-agnostic"
     )
-    assert result.method.setting == expected  # at the task level llit is given the task's text
-    if method == "l2m" or method.startswith("llit"):
+    assert result.method.setting == expected  # at the task level llit is given the task's text, cotasp its description
+    if method in ("l2m", "l2p") or method.startswith("llit"):
         pu = result.method.diagnostics["pool_usage"]
         assert np.allclose(np.asarray(pu["selection"]).sum(1), 1.0, atol=2e-3) and (run_dir / "pool.png").stat().st_size > 1000
         rt = result.method.diagnostics["routing"]  # what the closed-loop rollouts selected

@@ -121,7 +121,7 @@ class Method:
         batch = self.sample()
         with self.autocast():
             pred, tokens = self.forward(batch)
-        loss = dt_loss(pred, batch) + self.penalty(batch, tokens)
+        loss = self.action_loss(pred, batch) + self.penalty(batch, tokens)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.before_step()
@@ -155,6 +155,10 @@ class Method:
 
     def forward_eval(self, states, actions, rtg, timesteps, task_index):
         return self.model(states, actions, rtg, timesteps)[0]
+
+    def action_loss(self, pred: torch.Tensor, batch: Batch) -> torch.Tensor:
+        """The imitation loss of a batch: the DT's action loss on the stored actions (ER-clone: some targets differ)."""
+        return dt_loss(pred, batch)
 
     def penalty(self, batch: Batch, tokens) -> torch.Tensor:
         return torch.zeros(())

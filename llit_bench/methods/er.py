@@ -7,15 +7,26 @@ everything. Here a task's memory is a set of window starts drawn uniformly (with
 seed) when the task ends, or every step of it with `perfect_memory`; each batch takes
 `replay_fraction` of its windows from the memory (tasks equally likely), the rest from the task in
 training. Task-agnostic: nothing about the task reaches the policy at evaluation.
+
+`er-clone` is the ClonEx-style variant (Wołczyk et al. 2022, behaviour cloning of past tasks): the
+same memory and mix, but a replayed window's targets are the actions of the model as it was when
+the previous task ended (a frozen copy, dropout off), not the stored expert actions. On expert
+data the two targets agree wherever the previous model had learnt the expert; they differ where it
+had not (the clone then keeps the previous model's errors) and in the noise the expert's actions
+carry. Whether that helps a DT is what its run measures.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from ..data.windows import concat_batches, memory_windows, sample_windows
+from ..models.dt import dt_loss, predicted_actions
 from .base import Method
 from .config import MethodConfig
 
@@ -85,3 +96,45 @@ class ER(Method):
 
     def load_extra_state(self, state):
         self.memory = [(self.ctx.datasets.by_id(i), s) for i, s in state["memory"]]
+
+
+class ERClone(ER):
+    """ER-clone (ClonEx-style, Wołczyk et al. 2022): replayed windows cloned from the previous task's final model."""
+
+    name = "er-clone"
+
+    def build(self):
+        super().build()
+        self.teacher = None
+
+    def _snapshot_teacher(self) -> None:
+        self.teacher = copy.deepcopy(self.model).eval()
+        for p in self.teacher.parameters():
+            p.requires_grad_(False)
+
+    def end_task(self, task, data):
+        super().end_task(task, data)
+        self._snapshot_teacher()
+
+    def action_loss(self, pred, batch):
+        n = self.replay_count()
+        if not n or self.teacher is None:
+            return dt_loss(pred, batch)
+        r = slice(batch.states.shape[0] - n, None)  # the replayed rows come last (`sample`)
+        with torch.no_grad(), self.autocast():
+            old = self.teacher(batch.states[r], batch.actions[r], batch.rtg[r], batch.timesteps[r])[0].float()  # (n, K, A)
+        K, A = old.shape[1], old.shape[2]
+        am = batch.act_mask[r][:, None, :].expand(n, K, A).reshape(-1, A)
+        disc = batch.discrete[r][:, None].expand(n, K).reshape(-1)
+        targets = predicted_actions(old.reshape(-1, A), am, disc).reshape(n, K, A)
+        actions = torch.cat([batch.actions[: batch.states.shape[0] - n], targets.to(batch.actions.dtype)])
+        return dt_loss(pred, dataclasses.replace(batch, actions=actions))
+
+    def extra_state(self):
+        return super().extra_state() | {"teacher": None if self.teacher is None else self.teacher.state_dict()}
+
+    def load_extra_state(self, state):
+        super().load_extra_state(state)
+        if state.get("teacher") is not None:
+            self._snapshot_teacher()
+            self.teacher.load_state_dict(state["teacher"])

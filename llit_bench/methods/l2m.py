@@ -66,14 +66,17 @@ class L2M(Method):
     Config = L2MConfig
 
     def build(self):
-        cfg = self.model_cfg
-        self.pool = ModulationPool(self.cfg.pool_size, cfg.n_layer, cfg.n_embd, self.query_dim())
+        self.pool = self.make_pool()
         self.pull_sim = torch.zeros(())
         self.pretrained_on = None
         self.backbone_cache = None
         self.sequence_datas = []  # set by begin_sequence, for the pool-usage diagnostics only
         self.routing_counts = torch.zeros(self.ctx.n_tasks, self.cfg.pool_size, dtype=torch.long)  # (T, M) training selections
         self._set_frozen(self.cfg.backbone == "pretrain")
+
+    def make_pool(self) -> torch.nn.Module:
+        cfg = self.model_cfg
+        return ModulationPool(self.cfg.pool_size, cfg.n_layer, cfg.n_embd, self.query_dim())
 
     # -- routing diagnostics --------------------------------------------------------------------
     @property

@@ -105,7 +105,8 @@ class CausalSelfAttention(nn.Module):
         q, k, v = (t.view(B, T, self.n_head, hs).transpose(1, 2) for t in (q, k, v))  # (B, nh, T, hs)
         if self.explicit:
             att = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(hs))  # (B, nh, T, T)
-            att = att.masked_fill(~self.causal[:T, :T], float("-inf")).softmax(dim=-1)
+            causal = self.causal[:T, :T] if T <= self.causal.shape[0] else torch.tril(torch.ones(T, T, dtype=torch.bool, device=x.device))
+            att = att.masked_fill(~causal, float("-inf")).softmax(dim=-1)  # (prompt tokens make T longer than 3K)
             y = self.attn_dropout(att) @ v  # (B, nh, T, hs)
         else:
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
@@ -186,16 +187,30 @@ class DecisionTransformer(nn.Module):
         return self.embed_ln(tokens.reshape(B, 3 * K, -1))
 
     def forward(
-        self, states, actions, rtg, timesteps, modulation: Modulation | None = None, tokens: torch.Tensor | None = None, task_index=None
+        self,
+        states,
+        actions,
+        rtg,
+        timesteps,
+        modulation: Modulation | None = None,
+        tokens: torch.Tensor | None = None,
+        task_index=None,
+        prompt: torch.Tensor | None = None,
     ):
-        """Action predictions (B, K, A) and the state-token embeddings (B, K, d) the pool's query uses."""
+        """Action predictions (B, K, A) and the state-token embeddings (B, K, d) the pool's query uses.
+
+        `prompt` (B, P, d): tokens put before the window (L2P's prompts); every token attends to them."""
         B, K, _ = states.shape
         x = self.embed(states, actions, rtg, timesteps, task_index) if tokens is None else tokens
         state_tokens = x[:, 1::3]  # after embedding + timestep + embed_ln, before the transformer (L2M)
+        P = 0
+        if prompt is not None:
+            P = prompt.shape[1]
+            x = torch.cat([prompt.to(x.dtype), x], dim=1)  # (B, P + 3K, d)
         x = self.drop(x)
         last = len(self.blocks) - 1
         for i, block in enumerate(self.blocks):
-            rows = slice(1, None, 3) if i == last else None  # only s_t's outputs feed the head
+            rows = slice(P + 1, None, 3) if i == last else None  # only s_t's outputs feed the head
             if modulation is None:
                 x = block(x, rows=rows)
             else:

@@ -67,3 +67,31 @@ def state_query(tokens: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor
         return s.mean(dim=1)
     m = mask[..., None].float()
     return (s * m).sum(1) / m.sum(1).clamp(min=1.0)
+
+
+class PromptPool(nn.Module):
+    """L2P's prompt pool (Wang et al. 2022): M keys, each owning Lp prompt tokens of width d.
+
+    A sample selects the N keys with the largest cosine to its query (the same query as the
+    modulation pool's) and is prefixed with their N·Lp tokens in key order of similarity; the pull
+    term -pull · mean cos(q, k_selected) moves the selected keys towards their queries. Keys and
+    prompts are initialised U(-1, 1) (l2p-pytorch's `uniform` init)."""
+
+    def __init__(self, size: int, length: int, top_n: int, n_embd: int, key_dim: int):
+        super().__init__()
+        self.size, self.length, self.top_n = size, length, top_n
+        self.keys = nn.Parameter(torch.empty(size, key_dim).uniform_(-1.0, 1.0))  # (M, q)
+        self.prompts = nn.Parameter(torch.empty(size, length, n_embd).uniform_(-1.0, 1.0))  # (M, Lp, d)
+
+    def begin_task(self, task: int) -> None:
+        """No per-task state (L2P's optional batch-wise frequency penalty is not used)."""
+
+    def select(self, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The N selected keys per sample (B, N), most similar first, and their cosines (B, N), differentiable in the keys."""
+        cos = F.normalize(query.float(), dim=-1) @ F.normalize(self.keys, dim=-1).T  # (B, M)
+        idx = cos.detach().topk(self.top_n, dim=-1).indices  # (B, N)
+        return idx, cos.gather(1, idx)
+
+    def prompt(self, idx: torch.Tensor) -> torch.Tensor:
+        """(B, N) selected keys -> their prompt tokens (B, N·Lp, d)."""
+        return self.prompts[idx].flatten(1, 2)

@@ -1,0 +1,296 @@
+"""CoTASP, continual task allocation by sparse prompting (Yang et al. 2023), on the Decision Transformer.
+
+As the authors' code (stevenyangyj/CoTASP, `CoTASPLearner`, `OnlineDictLearnerV2`) does it, per
+block l of the shared policy:
+- a task's description is embedded by a sentence model (e, 384 dims) and sparse-coded over a
+  dictionary D_l (units × 384) into a prompt alpha_l = argmin ||e - alpha D_l||² / 2 +
+  lambda ||alpha||_1 (scikit-learn's `sparse_encode`, LARS);
+- the units with alpha > 0 are the task's sub-network: mask = step(alpha), whose gradient passes
+  straight through where 0 < alpha < 1 (the gated units: `unit_masks.py`);
+- each cycle of `theta_steps + alpha_steps` steps trains the weights (their change scaled by the
+  cumulative mask of finished tasks, as HAT) and then alpha alone;
+- when the task ends, its mask joins the cumulative one and D_l takes one step of online dictionary
+  learning (Mairal et al. 2009's block-coordinate update, atoms projected to norm ≤ c) on the
+  pairs (e, optimised alpha) of all finished tasks.
+At evaluation a trained task uses its optimised alpha; a task not trained yet uses the sparse code
+of its description over the current D (how CoTASP transfers). It receives the task's description:
+task-descriptor. The variants freeze D (`cotasp-d-frozen`), alpha (`cotasp-alpha-frozen`: no
+alpha steps), both, or stop D after the first half of the sequence (`cotasp-lazy-d`).
+
+Where the offline DT deviates from the authors' SAC: the masked units are the DT's keys, values and
+MLP units (their MLP has only hidden units); the sentence model is all-MiniLM-L6-v2, the packaged
+one (theirs: all-MiniLM-L12-v2); descriptions are `human.json`'s task-level content (theirs: one-line
+hints); there is no critic, so alpha learns from the action loss; free weights are not re-initialised
+at a task's end (their `reset_free_params`, an exploration aid for online RL).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..models.dt import configure_optimizer
+from .base import Method
+from .config import MethodConfig
+from .unit_masks import UpdateScaling, as_modulation, mask_width, rows_mask
+
+
+@dataclass(frozen=True)
+class CoTASPConfig(MethodConfig):
+    sparsity: float = 1e-3
+    """lambda of the lasso that sparse-codes a description (scikit-learn's alpha): the authors' dict_configs.alpha 1e-3"""
+    atom_norm: float = 1.0
+    """c, atoms of D are projected to norm ≤ c after each update and at initialisation: the authors' dict_configs.c 1.0"""
+    theta_steps: int = 990
+    """weight steps of each cycle: the authors' theta_step 990"""
+    alpha_steps: int = 10
+    """prompt (alpha) steps of each cycle: the authors' alpha_step 10"""
+    update_dict: bool = True
+    """update D when a task ends (False: Table 2's "D frozen")"""
+    update_alpha: bool = True
+    """optimise alpha during a task (False: Table 2's "alpha frozen", alpha stays the sparse code)"""
+    lazy_dict_share: float = 1.0
+    """D updates when tasks of the first this share of the sequence end (0.5: "lazily update D"); 1: always"""
+
+
+class CoTASP(Method):
+    name = "cotasp"
+    setting = "task-descriptor"
+    uses_language = True  # receives its task's description (through the task index, which picks the text)
+    Config = CoTASPConfig
+
+    def build(self):
+        L, W = self.model_cfg.n_layer, mask_width(self.model_cfg.n_embd)
+        self.alpha = torch.nn.Parameter(torch.zeros(self.n_tasks, L, W))  # (T, L, 6d)
+        self.used = torch.zeros(L, W)
+        self.scaling = UpdateScaling(self.model)
+        self.dictionary = [init_dictionary(W, 384, self.cfg.atom_norm, np.random.default_rng([self.seed, 7, layer])) for layer in range(L)]
+        self.stats_A = [np.zeros((W, W)) for _ in range(L)]  # sum of alpha^T alpha
+        self.stats_B = [np.zeros((384, W)) for _ in range(L)]  # sum of e^T alpha
+        self.dict_rng = np.random.default_rng([self.seed, 8])
+        self.embeddings: np.ndarray | None = None  # (T, 384)
+        self.descriptions: list[str] = []
+        self.dict_updates = 0
+
+    def begin_sequence(self, datas):
+        from ..language.grounding import embed
+        from ..language.inference import human_language
+
+        self.descriptions = [human_language(d.card.id, "task").content for d in datas]
+        self.embeddings = embed(self.descriptions).astype(np.float64)
+
+    # -- the prompt ------------------------------------------------------------------------------
+    def sparse_code(self, task: int) -> torch.Tensor:
+        """(L, 6d): the lasso code of task's description over each block's dictionary."""
+        e = self.embeddings[task][None, :]
+        return torch.tensor(np.stack([lasso_code(e, D, self.cfg.sparsity) for D in self.dictionary]), dtype=torch.float32)
+
+    def in_alpha_phase(self) -> bool:
+        cycle = self.cfg.theta_steps + self.cfg.alpha_steps
+        return self.cfg.update_alpha and self.cfg.alpha_steps > 0 and self.steps_in_task % cycle >= self.cfg.theta_steps
+
+    # -- training --------------------------------------------------------------------------------
+    def trainable_parameters(self):
+        frozen = self.scaling.frozen()
+        return [p for n, p in self.model.named_parameters() if n not in frozen] + [self.alpha]
+
+    def make_optimizer(self):
+        return configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay, no_decay=[self.alpha])
+
+    def begin_task(self, task, data, steps):
+        with torch.no_grad():
+            self.alpha[task] = self.sparse_code(task)
+        self.scaling.set_used(self.used if task > 0 else None)
+        super().begin_task(task, data, steps)
+
+    def forward(self, batch):
+        m = step_ste(self.alpha[self.task])  # (L, 6d)
+        B = batch.states.shape[0]
+        mod = as_modulation(m[:, None, :].expand(m.shape[0], B, m.shape[1]), self.model_cfg.n_embd)
+        return self.model(batch.states, batch.actions, batch.rtg, batch.timesteps, modulation=mod)
+
+    def before_step(self):
+        self._alpha_phase = self.in_alpha_phase()
+        self._alpha_before = self.alpha.detach().clone()
+        if self._alpha_phase:  # only alpha learns: no gradient reaches the weights, which are restored after the step
+            self._weights_before = {n: p.detach().clone() for n, p in self.model.named_parameters() if p.requires_grad}
+            for p in self.model.parameters():
+                p.grad = None
+        else:  # only the weights learn
+            self.alpha.grad = None
+            self.scaling.before_step()
+
+    @torch.no_grad()
+    def after_step(self):
+        keep = self._alpha_before
+        if self._alpha_phase:
+            keep[self.task] = self.alpha[self.task]
+            for n, p in self.model.named_parameters():
+                if n in self._weights_before:
+                    p.copy_(self._weights_before[n])
+        else:
+            self.scaling.after_step()
+        self.alpha.copy_(keep)
+
+    def end_task(self, task, data):
+        with torch.no_grad():
+            self.used = torch.maximum(self.used, (self.alpha[task] > 0).float())
+        if self.cfg.update_dict and task < self.cfg.lazy_dict_share * self.n_tasks:
+            e = self.embeddings[task][None, :]
+            for layer in range(len(self.dictionary)):
+                a = self.alpha[task, layer].detach().double().numpy()[None, :]
+                self.stats_A[layer] += a.T @ a
+                self.stats_B[layer] += e.T @ a
+                self.dictionary[layer] = update_dictionary(
+                    self.dictionary[layer], e, a, self.stats_A[layer], self.stats_B[layer], self.cfg.atom_norm, self.dict_rng
+                )
+            self.dict_updates += 1
+
+    # -- evaluation ------------------------------------------------------------------------------
+    def eval_masks(self) -> torch.Tensor:
+        with torch.no_grad():
+            rows = [self.alpha[i] if i <= self.task else self.sparse_code(i) for i in range(self.n_tasks)]
+            return (torch.stack(rows) > 0).float()
+
+    def forward_eval(self, states, actions, rtg, timesteps, task_index):
+        m = rows_mask(self.eval_masks(), task_index)
+        return self.model(states, actions, rtg, timesteps, modulation=as_modulation(m, self.model_cfg.n_embd))[0]
+
+    def diagnostics(self):
+        """The memory CoTASP keeps: per task the share of units its prompt opens, the capacity used, D's updates."""
+        with torch.no_grad():
+            opened = [(self.alpha[i] > 0).float().mean(dim=1).tolist() for i in range(self.task + 1)]
+            masks = (self.alpha[: self.task + 1] > 0).flatten(1).float()
+            inter = masks @ masks.T
+            union = masks.sum(1)[:, None] + masks.sum(1)[None, :] - inter
+            overlap = (inter / union.clamp(min=1)).numpy().round(4).tolist()
+        return {
+            "masks": {
+                "units_per_block": mask_width(self.model_cfg.n_embd),
+                "open_share": opened,
+                "used_share": (self.used > 0.5).float().mean(dim=1).tolist(),
+                "overlap": overlap,
+                "dictionary_updates": self.dict_updates,
+                "descriptions": self.descriptions,
+            }
+        }
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def extra_state(self):
+        return {
+            "alpha": self.alpha.detach().clone(),
+            "used": self.used,
+            "dictionary": [torch.from_numpy(D.copy()) for D in self.dictionary],
+            "stats_A": [torch.from_numpy(a.copy()) for a in self.stats_A],
+            "stats_B": [torch.from_numpy(b.copy()) for b in self.stats_B],
+            "dict_rng": self.dict_rng.bit_generator.state,
+            "dict_updates": self.dict_updates,
+        }
+
+    def load_extra_state(self, state):
+        with torch.no_grad():
+            self.alpha.copy_(state["alpha"])
+        self.used = state["used"]
+        self.dictionary = [t.numpy().copy() for t in state["dictionary"]]
+        self.stats_A = [t.numpy().copy() for t in state["stats_A"]]
+        self.stats_B = [t.numpy().copy() for t in state["stats_B"]]
+        self.dict_rng.bit_generator.state = state["dict_rng"]
+        self.dict_updates = state["dict_updates"]
+        self.scaling.set_used(self.used if self.task > 0 else None)
+
+
+# -- Table 2's ablations: the same method with other defaults -----------------------------------
+@dataclass(frozen=True)
+class CoTASPDictFrozenConfig(CoTASPConfig):
+    update_dict: bool = False
+    """D stays at its initialisation ("D frozen")"""
+
+
+@dataclass(frozen=True)
+class CoTASPAlphaFrozenConfig(CoTASPConfig):
+    update_alpha: bool = False
+    """alpha stays the sparse code of the description ("alpha frozen")"""
+
+
+@dataclass(frozen=True)
+class CoTASPBothFrozenConfig(CoTASPConfig):
+    update_dict: bool = False
+    """D stays at its initialisation"""
+    update_alpha: bool = False
+    """alpha stays the sparse code ("both frozen")"""
+
+
+@dataclass(frozen=True)
+class CoTASPLazyDictConfig(CoTASPConfig):
+    lazy_dict_share: float = 0.5
+    """D updates only on the first half of the sequence ("lazily update D", meaningful on cw20)"""
+
+
+class CoTASPDictFrozen(CoTASP):
+    """CoTASP with D frozen at its initialisation (Yang et al. 2023, Table 2)."""
+
+    name = "cotasp-d-frozen"
+    Config = CoTASPDictFrozenConfig
+
+
+class CoTASPAlphaFrozen(CoTASP):
+    """CoTASP with alpha frozen at the description's sparse code (Yang et al. 2023, Table 2)."""
+
+    name = "cotasp-alpha-frozen"
+    Config = CoTASPAlphaFrozenConfig
+
+
+class CoTASPBothFrozen(CoTASP):
+    """CoTASP with D and alpha frozen (Yang et al. 2023, Table 2)."""
+
+    name = "cotasp-both-frozen"
+    Config = CoTASPBothFrozenConfig
+
+
+class CoTASPLazyDict(CoTASP):
+    """CoTASP whose D stops updating after the first half of the sequence (Yang et al. 2023, Table 2)."""
+
+    name = "cotasp-lazy-d"
+    Config = CoTASPLazyDictConfig
+
+
+# -- the dictionary -------------------------------------------------------------------------------
+def step_ste(alpha: torch.Tensor) -> torch.Tensor:
+    """step(alpha) forward; gradient 1 where 0 < alpha < 1, else 0 (the authors' `ste_step_fn`)."""
+    inside = alpha * ((alpha > 0) & (alpha < 1)).to(alpha.dtype)  # d/d alpha: 1 strictly inside (0, 1), else 0
+    return (inside - inside.detach()) + (alpha > 0).to(alpha.dtype)  # an exact zero that carries the gradient, then the step
+
+
+def init_dictionary(n_atoms: int, n_features: int, c: float, rng: np.random.Generator) -> np.ndarray:
+    """(atoms, features) N(0, 1) atoms projected to norm ≤ c (the authors' initialisation)."""
+    D = rng.normal(size=(n_atoms, n_features))
+    return D / np.maximum(np.linalg.norm(D, axis=1, keepdims=True), 1.0) * c
+
+
+def lasso_code(e: np.ndarray, D: np.ndarray, sparsity: float) -> np.ndarray:
+    """(atoms,) argmin ||e - a D||² / 2 + sparsity ||a||_1, by LARS (scikit-learn's `sparse_encode` divides
+    its alpha by the number of features before LassoLars's 1 / (2 n) scaling, so the two cancel)."""
+    from sklearn.decomposition import sparse_encode
+
+    return sparse_encode(e, D, algorithm="lasso_lars", alpha=sparsity, max_iter=10000)[0]
+
+
+def update_dictionary(
+    D: np.ndarray, e: np.ndarray, a: np.ndarray, A: np.ndarray, B: np.ndarray, c: float, rng: np.random.Generator
+) -> np.ndarray:
+    """One pass of Mairal et al. 2009's block-coordinate update of each atom from the statistics A, B.
+
+    Atom k moves by (B[:, k] - D^T A[k]) / A[k, k]; an atom no code has used (A[k, k] ≤ 1e-6) is
+    redrawn from the sample plus noise of its scale, as the authors' `_update_dict`; every atom is
+    then projected to norm ≤ c."""
+    D = D.copy()
+    for k in range(D.shape[0]):
+        if A[k, k] > 1e-6:
+            D[k] += (B[:, k] - A[k] @ D) / A[k, k]
+        else:
+            new = e[rng.integers(len(e))]
+            D[k] = new + rng.normal(0.0, new.std() or 1.0, size=new.shape)
+        D[k] *= c / max(np.linalg.norm(D[k]), 1.0)
+    return D
