@@ -31,7 +31,11 @@ def _cfg(smoke_datasets, tmp_path, method, **kw):
 FAST = {"arm_steps": 20}  # LLIT's ARM: a few steps are enough to exercise it
 
 
-@pytest.mark.parametrize("method", sorted(METHODS))
+# the CoTASP ablations are cotasp with other defaults (their mechanics: test_methods.py); one run-level check covers them
+VARIANTS = {"cotasp-d-frozen", "cotasp-alpha-frozen", "cotasp-both-frozen", "cotasp-lazy-d"}
+
+
+@pytest.mark.parametrize("method", sorted(set(METHODS) - VARIANTS))
 def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets, tmp_path):
     result = run(_cfg(smoke_datasets, tmp_path, method, extra=FAST if method.startswith("llit") else {}))
     assert isinstance(result, Result)

@@ -150,8 +150,13 @@ class CoTASP(Method):
 
     # -- evaluation ------------------------------------------------------------------------------
     def eval_masks(self) -> torch.Tensor:
+        """(T, L, 6d): step(alpha_i) for the tasks trained or in training, the sparse code of the
+        description over the current D for the rest (computed once per D: `act` runs every env step)."""
+        key = (self.task, self.dict_updates)
+        if getattr(self, "_future", (None,))[0] != key:
+            self._future = (key, {i: self.sparse_code(i) for i in range(self.task + 1, self.n_tasks)})
         with torch.no_grad():
-            rows = [self.alpha[i] if i <= self.task else self.sparse_code(i) for i in range(self.n_tasks)]
+            rows = [self.alpha[i] if i <= self.task else self._future[1][i] for i in range(self.n_tasks)]
             return (torch.stack(rows) > 0).float()
 
     def forward_eval(self, states, actions, rtg, timesteps, task_index):

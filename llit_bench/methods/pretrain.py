@@ -9,7 +9,7 @@ method of one seed starts from the same backbone (paired comparisons).
 
 Content-addressed cache: `<cache_dir>/backbones/<key>.pt`, the key a sha256 of everything the
 weights depend on (seed, model, dims, optimiser settings, bf16, the datasets' sha256s, the state
-statistics, torch's version and llit_bench's source). A cache hit gives the same weights as a miss;
+statistics, torch's version and the source of the modules it runs, `BACKBONE_CODE`). A cache hit gives the same weights as a miss;
 the record carries the weights' own sha256 so two machines can tell whether they match.
 """
 
@@ -34,6 +34,19 @@ from .config import MethodConfig
 from .context import RunContext
 
 DROPOUT_SEED_OFFSET = 3_000_017
+# The code the pre-trained weights depend on (loading, windows, the model, the training step): a
+# change elsewhere (a new method, the protocol, the board) keeps the cache valid; one here does not.
+BACKBONE_CODE = (
+    "data",
+    "tasks",
+    "models/dt.py",
+    "methods/base.py",
+    "methods/config.py",
+    "methods/context.py",
+    "methods/pretrain.py",
+    "methods/train_config.py",
+    "provenance.py",
+)
 
 
 @dataclass(frozen=True)
@@ -97,8 +110,9 @@ def pretrain_backbone(ctx: RunContext, sequence: str, steps: int, method_name: s
 
 def backbone_key(ctx: RunContext, record: dict[str, Any]) -> str:
     """sha256 of everything the pre-trained backbone depends on."""
-    package = Path(__file__).resolve().parents[1]  # all of llit_bench: loading, windows, model, loop
-    code = b"".join(p.relative_to(package).as_posix().encode() + p.read_bytes() for p in sorted(package.rglob("*.py")))
+    package = Path(__file__).resolve().parents[1]
+    files = sorted(f for dep in BACKBONE_CODE for f in ([package / dep] if dep.endswith(".py") else (package / dep).rglob("*.py")))
+    code = b"".join(f.relative_to(package).as_posix().encode() + f.read_bytes() for f in files)
     norm = ctx.norm
     arrays = [norm.mean, norm.std] + [a for k in sorted(norm.by_domain) for a in norm.by_domain[k]]
     what = {
