@@ -293,6 +293,7 @@ def test_sign_flip_p_is_exact():
     assert sign_flip_p([3.0, 1.0, 2.0, 2.0]) == 0.125
     assert sign_flip_p([2.0, -1.0, 1.0]) == 0.75  # |±2 ±1 ±1| ≥ 2 in 6 of the 8 patterns
     assert sign_flip_p([1.0, -1.0]) == 1.0 and sign_flip_p([0.0, 0.0, 0.0]) == 1.0
+    assert sign_flip_p([0.3]) == 1.0  # one seed: both sign patterns give |0.3| (scipy refuses a single value)
     with pytest.raises(LlitError, match="more than 16"):
         sign_flip_p(np.ones(17))
 

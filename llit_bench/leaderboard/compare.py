@@ -58,8 +58,8 @@ def sign_flip_p(diffs: np.ndarray) -> float:
     d = np.asarray(diffs, dtype=float)
     if len(d) > MAX_EXACT_SEEDS:
         raise LlitError(f"compare: the exact sign-flip test enumerates 2^n patterns; {len(d)} seeds is more than {MAX_EXACT_SEEDS}")
-    if not np.any(d):
-        return 1.0
+    if not np.any(d) or len(d) < 2:
+        return 1.0  # one seed: both sign patterns give the same |mean|, so p = 1 exactly (scipy needs two)
     # one sample, permutation_type="samples": the null flips each difference's sign; every one of the
     # 2^n patterns is enumerated (n_resamples=inf). The null is symmetric, so scipy's two-sided p
     # (twice the smaller one-sided p) is P(|mean| ≥ |observed|).
