@@ -123,7 +123,15 @@ def test_routing_log_counts_hijacks_by_later_keys():
     assert rep["final_hijacks"][0] == {"task": "a", "episodes": 2, "hijacked": 1, "overwritten": 1, "routed_to": {"a": 1, "c": 1}}
     assert rep["final_hijacks"][1]["overwritten"] == 0  # b runs on its own key 1 (no later trainer) and on an untrained one
     assert rep["final_hijacks"][2]["routed_to"] == {"a": 2} and rep["final_hijacks"][2]["hijacked"] == 0
+    # final steps: task a ran 10 of its 19 steps on key 2 (c's); b's key 3 has no owner; c has no later task
+    assert rep["later_steps"] == [round(10 / 19, 4), 0.0, 0.0]
     assert np.allclose(np.asarray(rep["evaluation"]).sum(1), 1.0)
+
+
+def test_a_stray_selection_does_not_make_a_task_a_keys_owner():
+    train = np.array([[1000, 1, 0], [0, 0, 0], [0, 900, 100]])  # task 0 chose key 1 once in 1001 batches
+    assert first_trained(train).tolist() == [0, 2, 2]  # key 1 is task 2's: it chose it in 90 % of its batches
+    assert first_trained(np.array([[0.5, 0.5], [0.0, 0.0]])).tolist() == [0, 0]  # shares work as counts
 
 
 def _v4_result() -> dict:

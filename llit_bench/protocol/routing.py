@@ -7,8 +7,10 @@ query can select another task's key. Three task × key matrices say where routin
 - *expert windows*: the keys its expert windows select after training (`pool_usage.selection`);
 - *evaluation*: the keys its closed-loop rollouts selected at the final evaluation, as fractions of
   steps; these rollouts are the success numbers.
-An episode is *hijacked* when the key it used most was first trained on a task after its own (the
-key's owner), and *untrained* when that key was never selected in training. It is *overwritten*
+An episode is *hijacked* when the key it used most was first trained (in at least `SHARED` of a
+task's batches) on a task after its own (the key's owner), and *untrained* when no task trained
+that key. *later steps*: the share of a task's final rollout steps on keys owned by later tasks,
+which the main key of an episode hides. It is *overwritten*
 when its main key is its own (or an earlier task's) but a later task's training also selected
 that key (at least `SHARED` of that task's selections): the weights it runs on moved after its
 task ended, with no change of route. `hijacked[e][i]` is
@@ -49,9 +51,24 @@ def classify(keys: list[int], owner, position: int, train_counts) -> dict[str, l
 
 
 def first_trained(train_counts: np.ndarray) -> np.ndarray:
-    """(M,) the first sequence position whose training selected each key; -1 for a key never trained."""
-    trained = np.asarray(train_counts) > 0  # (T, M)
+    """(M,) the first sequence position whose training selected each key in at least SHARED of its
+    batches (the key's owner, by the same rule as `later_trainers`); -1 for a key no task trained so.
+
+    A stray selection does not make a task a key's owner: in the llit cw10 lite v4 run push chose
+    key 9 in under 0.05 % of its batches and peg-unplug-side, trained later, in 97.5 %; a
+    threshold of 0 called peg-unplug-side's episodes on key 9 routed to an earlier task's key."""
+    c = np.asarray(train_counts, dtype=float)  # (T, M) counts or shares
+    trained = c / c.sum(1, keepdims=True).clip(min=1e-12) >= SHARED
     return np.where(trained.any(0), trained.argmax(0), -1)
+
+
+def later_step_share(evaluation: np.ndarray, owner: np.ndarray, position_of_eval: list[int]) -> list[float]:
+    """Per evaluation task, the share of its final rollouts' steps that ran on keys owned by later tasks.
+
+    An episode's main key hides steps routed elsewhere: llit's push-wall ran 49 of 50 final
+    episodes on its own key, yet 8 % of its steps on shelf-place's, a task trained after it."""
+    ev = np.asarray(evaluation, dtype=float)  # (T_eval, M) step fractions
+    return [float(ev[k, owner > p].sum()) for k, p in enumerate(position_of_eval)]
 
 
 class RoutingLog:
@@ -106,9 +123,13 @@ class RoutingLog:
                     "routed_to": to,  # owner of each final episode's main key (its own task, earlier, later, untrained)
                 }
             )
+        evaluation = self.state.get("final_keys")
         return {
             "keys": int(counts.shape[1]),
             "first_trained": [tasks[o] if o >= 0 else None for o in owner],
+            "later_steps": None
+            if evaluation is None
+            else [round(x, 4) for x in later_step_share(evaluation, owner, list(self.first_position.values()))],
             "training": (counts / counts.sum(1, keepdims=True).clip(min=1)).round(4).tolist(),
             "evaluation": self.state.get("final_keys"),
             "final_hijacks": final_hijacks,
@@ -130,10 +151,16 @@ def hijack_table(result) -> str:
         raise LlitError(f"{result.method.name}: the result records no routing (a pool method's result from protocol v4 code)")
     tasks = result.sequence.tasks
     counts = np.asarray(rt["training"], dtype=float)  # fractions per position: later_trainers reads shares
-    owner = [tasks.index(t) if t is not None else -1 for t in rt["first_trained"]]
+    owner = first_trained(counts)  # recomputed: results before the SHARED threshold recorded owners without it
+    eval_positions = [tasks.index(t) for t in dict.fromkeys(tasks)]
+    later_steps = (
+        later_step_share(rt["evaluation"], owner, eval_positions) if rt.get("evaluation") else [float("nan")] * len(eval_positions)
+    )
     content = np.asarray(diag.get("pool_usage", {}).get("content_similarity") or [], dtype=float)
     final = result.success_matrix.success[-1]
-    lines = [f"{'task':28s} {'final':>5s} {'own':>4s} {'earlier':>7s} {'later':>5s} {'untrained':>9s} {'overwritten':>11s}  routed to"]
+    lines = [
+        f"{'task':28s} {'final':>5s} {'own':>4s} {'earlier':>7s} {'later':>5s} {'untrained':>9s} {'overwritten':>11s} {'later steps':>11s}  routed to"
+    ]
     for k, keys in enumerate(rt["final_main_keys"]):
         p0 = tasks.index(list(dict.fromkeys(tasks))[k])  # the position of its first occurrence
         c = classify(keys, owner, p0, counts)
@@ -148,6 +175,6 @@ def hijack_table(result) -> str:
         )
         name = tasks[p0].split("/")[-1]
         lines.append(
-            f"{name:28s} {final[p0]:5.2f} {len(c['own']):4d} {len(c['earlier']):7d} {len(c['later']):5d} {len(c['untrained']):9d} {len(c['overwritten']):11d}  {dest}"
+            f"{name:28s} {final[p0]:5.2f} {len(c['own']):4d} {len(c['earlier']):7d} {len(c['later']):5d} {len(c['untrained']):9d} {len(c['overwritten']):11d} {later_steps[k]:10.1%}  {dest}"
         )
     return "\n".join(lines)
