@@ -93,6 +93,19 @@ def test_resume_matches_uninterrupted(smoke_datasets, tmp_path):
     resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc"))
     assert resumed.success_matrix == a.success_matrix and resumed.returns_matrix == a.returns_matrix
     assert resumed.code_revisions is None  # resumed on the code that started it: one revision, `git_revision`
+    # log.csv: the resumed run's rows are the uninterrupted run's, each step once (speed aside)
+    from llit_bench.protocol.runlog import LOG_EVERY, read_log
+
+    logs = [read_log(d / "runs" / "smoke" / "smoke" / "ewc" / "seed0" / "log.csv") for d in (tmp_path / "a", tmp_path / "c")]
+    for log in logs:
+        for row in log:
+            row.pop("steps_per_s")
+    assert logs[0] == logs[1]
+    train = [int(r["step"]) for r in logs[1] if r["event"] == "train"]
+    assert train == list(range(LOG_EVERY, 81, LOG_EVERY)) and float(logs[1][0]["loss"]) > 0
+    evals = [r for r in logs[1] if r["event"] == "eval"]
+    assert [int(r["step"]) for r in evals] == a.success_matrix.steps
+    assert [float(evals[-1][f"success/{t}"]) for t in a.sequence.tasks] == a.success_matrix.success[-1]
 
 
 def _run_args(out, manifest_dir, *extra: str) -> list[str]:

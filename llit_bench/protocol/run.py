@@ -29,6 +29,7 @@ from ..tasks import get_sequence, get_task
 from .metrics import compute_metrics, p_standard_error
 from .result import RESULT_SCHEMA_VERSION, MethodRecord, ProtocolRecord, Result, SequenceRecord, SuccessMatrix
 from .routing import RoutingLog
+from .runlog import RunLog
 from .schedule import Evaluation, evaluation_schedule, positions_of
 from .spec import Protocol, load_protocol
 
@@ -267,6 +268,7 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
     pool = EnvPool.for_episodes(_episodes(run, _largest(run)), per_task=max(SLOTS_PER_TASK, proto.eval_episodes), workers=cfg.eval_workers)
     routing = RoutingLog(progress.routing, run.position_of) if method.pool_size else None
     done_steps = progress.task * delta + progress.step
+    log = RunLog(run.run_dir / "log.csv", run.eval_tasks, done_steps)
     bar = tqdm(
         total=n_tasks * delta,
         initial=done_steps,
@@ -289,6 +291,15 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
                 seg_steps += 1
                 done_steps += 1
                 bar.update(1)
+                keys = method.selected_keys() if method.pool_size else None
+                log.train_step(
+                    done_steps,
+                    t,
+                    float(loss),
+                    method.optimizer.param_groups[0]["lr"],
+                    seg_steps / max(time.perf_counter() - t_seg, 1e-9),
+                    None if keys is None else int(keys.unique().numel()),
+                )
                 if done_steps not in at_step:
                     continue
                 seg = time.perf_counter() - t_seg
@@ -313,6 +324,7 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
                 progress.returns.append([_entry(returns[p]) for p in run.position_of])
                 progress.episodes.append(list(plan.episodes))
                 progress.steps.append(done_steps)
+                log.evaluation(done_steps, t, {k: float(success[k]) for k in range(len(run.eval_tasks)) if _entry(success[k]) is not None})
                 if routing is not None:
                     routing.add(res, method.train_routing(), final=done_steps == n_tasks * delta)
                 cur = success[run.position_of[t]]
@@ -328,6 +340,7 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
     finally:
         bar.close()
         pool.close()
+        log.close()
     return progress
 
 

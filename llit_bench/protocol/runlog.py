@@ -1,0 +1,73 @@
+"""A run's log: `log.csv` beside its checkpoint, one row per `LOG_EVERY` training steps and one per
+evaluation, so a run's loss and curves can be read without the result file (which only a finished
+run has).
+
+Columns: `step` (steps done in the sequence), `task` (sequence position), `event` (`train` or
+`eval`), `loss` (mean training loss over the rows' steps), `lr` (of the DT's first parameter
+group at the row's last step), `steps_per_s` (of the rows' steps), `keys` (pool methods: distinct
+keys the last training batch selected), then `success/<task>` per evaluation task (empty where an
+evaluation does not evaluate it). The checkpoint is written after every evaluation; a resumed run
+first drops the rows after the step it resumes from (written atomically), so each step is in the
+log once.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+from ..provenance import atomic_write_text
+
+LOG_EVERY = 10
+"""training steps per `train` row"""
+
+
+class RunLog:
+    def __init__(self, path: Path, eval_tasks: list[str], resume_step: int):
+        self.path = Path(path)
+        self.header = ["step", "task", "event", "loss", "lr", "steps_per_s", "keys"] + [f"success/{t}" for t in eval_tasks]
+        rows: list[list[str]] = []
+        if self.path.exists() and resume_step > 0:
+            with self.path.open(newline="") as f:
+                reader = csv.reader(f)
+                if next(reader, None) == self.header:
+                    rows = [r for r in reader if r and int(r[0]) <= resume_step]
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(self.header)
+        w.writerows(rows)
+        atomic_write_text(self.path, buf.getvalue())  # the rows up to the checkpoint, and nothing after
+        self._f = self.path.open("a", newline="")
+        self._w = csv.writer(self._f, lineterminator="\n")
+        self._loss, self._n = 0.0, 0
+
+    def train_step(self, step: int, task: int, loss: float, lr: float, steps_per_s: float, keys: int | None) -> None:
+        self._loss += loss
+        self._n += 1
+        if step % LOG_EVERY == 0:
+            self._row(step, task, "train", self._loss / self._n, lr, steps_per_s, keys, {})
+            self._loss, self._n = 0.0, 0
+
+    def evaluation(self, step: int, task: int, success: dict[int, float]) -> None:
+        self._row(step, task, "eval", None, None, None, None, success)
+        self._f.flush()  # the checkpoint that follows may be the one a resume starts from
+
+    def _row(self, step, task, event, loss, lr, sps, keys, success: dict[int, float]) -> None:
+        def num(x):
+            return "" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.6g}"
+
+        n_tasks = len(self.header) - 7
+        self._w.writerow(
+            [step, task, event, num(loss), num(lr), num(sps), "" if keys is None else keys] + [num(success.get(k)) for k in range(n_tasks)]
+        )
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def read_log(path: Path) -> list[dict[str, str]]:
+    """The rows of a `log.csv` as dicts (column -> text)."""
+    with Path(path).open(newline="") as f:
+        return list(csv.DictReader(f))
