@@ -34,7 +34,7 @@ import torch
 from ..models.dt import configure_optimizer
 from .base import Method
 from .config import MethodConfig
-from .unit_masks import UpdateScaling, as_modulation, mask_width, rows_mask
+from .unit_masks import UpdateScaling, as_modulation, batch_modulation, mask_width, rows_mask
 
 
 @dataclass(frozen=True)
@@ -106,9 +106,7 @@ class CoTASP(Method):
         super().begin_task(task, data, steps)
 
     def forward(self, batch):
-        m = step_ste(self.alpha[self.task])  # (L, 6d)
-        B = batch.states.shape[0]
-        mod = as_modulation(m[:, None, :].expand(m.shape[0], B, m.shape[1]), self.model_cfg.n_embd)
+        mod = batch_modulation(step_ste(self.alpha[self.task]), batch.states.shape[0], self.model_cfg.n_embd)  # (L, 6d) for every row
         return self.model(batch.states, batch.actions, batch.rtg, batch.timesteps, modulation=mod)
 
     def before_step(self):

@@ -23,7 +23,7 @@ import torch
 from ..models.dt import configure_optimizer
 from .base import Method
 from .config import MethodConfig
-from .unit_masks import UpdateScaling, as_modulation, mask_width, rows_mask
+from .unit_masks import UpdateScaling, as_modulation, batch_modulation, mask_width, rows_mask
 
 
 @dataclass(frozen=True)
@@ -85,12 +85,8 @@ class HAT(Method):
     def forward(self, batch):
         self.s = self.slope()
         self.train_mask = self.mask(self.task, self.s)  # (L, 6d)
-        return self.model(
-            batch.states, batch.actions, batch.rtg, batch.timesteps, modulation=self._broadcast(self.train_mask, batch.states.shape[0])
-        )
-
-    def _broadcast(self, mask: torch.Tensor, n: int):
-        return as_modulation(mask[:, None, :].expand(mask.shape[0], n, mask.shape[1]), self.model_cfg.n_embd)
+        mod = batch_modulation(self.train_mask, batch.states.shape[0], self.model_cfg.n_embd)
+        return self.model(batch.states, batch.actions, batch.rtg, batch.timesteps, modulation=mod)
 
     def penalty(self, batch, tokens):
         free = 1 - self.used

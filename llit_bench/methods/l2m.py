@@ -127,6 +127,10 @@ class L2M(Method):
     def task_index_of(self, k: int, n: int) -> torch.Tensor | None:
         return None
 
+    def key_vectors(self) -> torch.Tensor:
+        """(M, P) what each key owns, as a deviation from doing nothing: (l_k, l_v, l_ff) − 1."""
+        return torch.cat([self.pool.l_k.flatten(1), self.pool.l_v.flatten(1), self.pool.l_ff.flatten(1)], dim=1) - 1.0
+
     @torch.no_grad()
     def pool_usage(self, windows: int = 256) -> dict:
         """Which keys each task's windows select at evaluation, and how alike the tasks' modulations are.
@@ -140,11 +144,10 @@ class L2M(Method):
         for k, d in enumerate(self.sequence_datas):
             b = sample_windows(d, windows, self.model_cfg.context, self.dims, self.norm, rng)
             tokens = self.model.embed(b.states, b.actions, b.rtg, b.timesteps)
-            idx, _ = self.pool.select(self.query(tokens, b.mask, self.task_index_of(k, windows)))
-            hist.append(torch.bincount(idx, minlength=self.pool.size).float() / windows)
+            idx, _ = self.pool.select(self.query(tokens, b.mask, self.task_index_of(k, windows)))  # (B,) or (B, N)
+            hist.append(torch.bincount(idx.flatten(), minlength=self.pool.size).float() / idx.numel())
         H = torch.stack(hist)  # (T, M)
-        vec = torch.cat([self.pool.l_k.flatten(1), self.pool.l_v.flatten(1), self.pool.l_ff.flatten(1)], dim=1) - 1.0  # (M, P)
-        mod = F.normalize(H @ vec, dim=1)
+        mod = F.normalize(H @ self.key_vectors(), dim=1)
         return {
             "tasks": [d.card.id for d in self.sequence_datas],
             "selection": H.double().numpy().round(4).tolist(),

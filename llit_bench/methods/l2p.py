@@ -13,11 +13,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-import torch
-import torch.nn.functional as F
-
-from ..data.windows import sample_windows
 from ..models.pool import PromptPool
 from .l2m import L2M, L2MConfig
 
@@ -46,21 +41,6 @@ class L2P(L2M):
         pred, state_tokens = self.model(states, actions, rtg, timesteps, tokens=tokens, prompt=self.pool.prompt(idx))
         return pred, state_tokens, sim.mean(dim=1)
 
-    @torch.no_grad()
-    def pool_usage(self, windows: int = 256) -> dict:
-        """Which keys each task's windows select (all N per window), and how alike the tasks' prompts are (as `modulation_similarity`, the key the pool plot reads)."""
-        self.model.eval()
-        rng = np.random.default_rng([self.seed, 3])
-        hist = []
-        for k, d in enumerate(self.sequence_datas):
-            b = sample_windows(d, windows, self.model_cfg.context, self.dims, self.norm, rng)
-            tokens = self.model.embed(b.states, b.actions, b.rtg, b.timesteps)
-            idx, _ = self.pool.select(self.query(tokens, b.mask, self.task_index_of(k, windows)))
-            hist.append(torch.bincount(idx.flatten(), minlength=self.pool.size).float() / idx.numel())
-        H = torch.stack(hist)  # (T, M)
-        mod = F.normalize(H @ self.pool.prompts.flatten(1), dim=1)
-        return {
-            "tasks": [d.card.id for d in self.sequence_datas],
-            "selection": H.double().numpy().round(4).tolist(),
-            "modulation_similarity": (mod @ mod.T).double().numpy().round(4).tolist(),
-        }
+    def key_vectors(self):
+        """(M, P) each key's prompt tokens (the pool-usage similarity compares tasks' selection-weighted prompts)."""
+        return self.pool.prompts.flatten(1)

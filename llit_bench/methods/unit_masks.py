@@ -35,6 +35,11 @@ def as_modulation(mask: torch.Tensor, n_embd: int) -> Modulation:
     return Modulation(mask[..., :d], mask[..., d : 2 * d], mask[..., 2 * d :])
 
 
+def batch_modulation(mask: torch.Tensor, n: int, n_embd: int) -> Modulation:
+    """One (L, 6d) mask for all n rows of a batch, as the DT's hooks."""
+    return as_modulation(mask[:, None, :].expand(mask.shape[0], n, mask.shape[1]), n_embd)
+
+
 def rows_mask(per_task: torch.Tensor, task_rows: torch.Tensor) -> torch.Tensor:
     """(T, L, 6d) masks of tasks and the task of each row (B,) -> (L, B, 6d)."""
     return per_task[task_rows].transpose(0, 1)
