@@ -93,8 +93,8 @@ class CoTASP(Method):
 
     # -- training --------------------------------------------------------------------------------
     def trainable_parameters(self):
-        frozen = self.scaling.frozen()
-        return [p for n, p in self.model.named_parameters() if n not in frozen] + [self.alpha]
+        # `scaling.set_used` turned requires_grad off for what cannot move: the base filter is enough
+        return super().trainable_parameters() + [self.alpha]
 
     def make_optimizer(self):
         return configure_optimizer(self.trainable_parameters(), self.train_cfg.lr, self.train_cfg.weight_decay, no_decay=[self.alpha])
