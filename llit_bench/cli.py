@@ -349,6 +349,25 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     raise LlitError(f"unknown leaderboard action {args.action!r}")
 
 
+def _cmd_backbone(args: argparse.Namespace) -> int:
+    from .methods.backbones import build_backbone, check_shipped
+
+    if args.action == "check":
+        for line in check_shipped(args.name, args.manifest_dir):
+            print(line)
+        return 0
+    report, same = build_backbone(
+        args.name,
+        root=args.root,
+        manifest_dir=args.manifest_dir,
+        steps=args.steps,
+        out=args.out,
+        progress=not args.no_progress,
+    )
+    print(report)
+    return 1 if same is False else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="llit-bench", description="Offline continual-RL datasets and benchmark for LLIT.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -477,6 +496,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep", help="verify: run the rerun in this folder and keep it (resumable; default a temporary folder)")
     p.add_argument("--device", help=f"verify: {DEVICE_CHOICES} for the reruns (default: the kind each run recorded)")
     p.set_defaults(func=_cmd_leaderboard)
+
+    p = sub.add_parser("backbone", help="check a shipped pre-trained backbone, or rebuild it and compare its weights")
+    p.add_argument(
+        "action", choices=["check", "build"], help="check: the file against its record and the manifests; build: pre-train it again"
+    )
+    p.add_argument("name", nargs="?", default="mt40", help="shipped backbone (default mt40)")
+    p.add_argument("--root", help="Minari datasets root (build: the pre-training set and the sequence it serves)")
+    p.add_argument("--manifest-dir", default="datasets")
+    p.add_argument("--steps", type=int, help="build: pre-training steps (default: the shipped record's)")
+    p.add_argument("--out", help="build: where the rebuilt .pt and .json go (default: a temporary folder, compared and removed)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_backbone)
 
     p = sub.add_parser("routing", help="a pool method's hijack report: where each task's final evaluation episodes were routed")
     p.add_argument("result", help="a result.json of l2m or llit (protocol v4 code)")

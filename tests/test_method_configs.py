@@ -43,7 +43,7 @@ def test_overrides_are_checked_and_resolved():
         method_config("llit", {"arm_steps": 2.5})
     cfg = method_config("llit", {})
     assert (cfg.backbone, cfg.pretrain_sequence) == ("auto", "auto")
-    assert cfg.resolve("cw10").backbone == "pretrain" and cfg.resolve("cw10").pretrain_sequence == "mt40"
+    assert cfg.resolve("cw10").backbone == "shipped" and cfg.resolve("cw10").pretrain_sequence == "mt40"
     assert cfg.resolve("smoke").backbone == "first-task" and cfg.resolve("smoke").pretrain_sequence is None
     assert method_config("l2m", {"backbone": "first-task"}).resolve("cw10").backbone == "first-task"
 
@@ -61,9 +61,12 @@ def test_every_committed_result_rebuilds_its_method_config():
             cfg = from_record(name, run_["method"]["config"])
             recorded, rebuilt = run_["method"]["config"]["train"]["extra"], cfg.to_dict()
             assert {k: rebuilt[k] for k in recorded} == recorded, path.name
-            # a coefficient added since (e.g. the pool's adapter) is at its default, which is what the run did
-            defaults = method_config(name, {}).to_dict()
+            # a coefficient added since is at the value the run had: the recorded-era value where the
+            # default changed later (l2m's adapter: ia3 before the LoRA default), else today's default
+            defaults = method_config(name, {}).to_dict() | type(cfg).RECORD_DEFAULTS
             assert all(rebuilt[k] == defaults[k] for k in rebuilt.keys() - recorded.keys()), path.name
+            if "pool_size" in recorded and name != "l2p":
+                assert cfg.adapter == "ia3", path.name  # no committed run used LoRA
             assert cfg.resolve(run_["sequence"]["name"]) == cfg  # recorded resolved: nothing left to decide
 
 

@@ -159,9 +159,10 @@ def test_l2m_backbone_auto_pretrains_only_where_the_sequence_declares_a_set(setu
     m = make("l2m", pool_size=5)
     m.begin_sequence(datas)
     assert m.config()["backbone"] == "first-task" and not m.backbone_frozen and m.config()["pretrained_on"] is None
-    m = make("l2m", pool_size=5, pretrain_steps=1, sequence="cw10", loader=DatasetLoader(str(root), manifest.parent))
-    assert m.cfg.backbone == "pretrain" and m.cfg.pretrain_sequence == "mt40"  # resolved when built, before any data
-    assert m.config()["train"]["extra"]["backbone"] == "pretrain"  # and recorded resolved
+    m = make("l2m", pool_size=5, sequence="cw10")
+    assert m.cfg.backbone == "shipped" and m.cfg.pretrain_sequence == "mt40"  # resolved when built, before any data
+    assert m.config()["train"]["extra"]["backbone"] == "shipped"  # and recorded resolved
+    m = make("l2m", pool_size=5, backbone="pretrain", pretrain_steps=1, sequence="cw10", loader=DatasetLoader(str(root), manifest.parent))
     with pytest.raises(LlitError, match=r"pre-trains its backbone on mt40: .*llit-bench collect --sequence mt40"):
         m.begin_sequence(datas)  # the smoke root has no mt40
     with pytest.raises(LlitError, match="declares no pre-training set; pass --set pretrain_sequence"):

@@ -66,7 +66,7 @@ def from_record(name: str, config: dict[str, Any]) -> MethodConfig:
         coefficients = config["train"]["extra"]
     except (KeyError, TypeError):
         raise LlitError(f"{name}: the result records no method config (method.config.train.extra)") from None
-    return method_config(name, coefficients)
+    return method_config(name, method_class(name).Config.RECORD_DEFAULTS | coefficients)
 
 
 __all__ = [

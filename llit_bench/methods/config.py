@@ -16,7 +16,7 @@ import types
 import typing
 from dataclasses import dataclass
 from functools import cache
-from typing import Any, Literal, Union
+from typing import Any, ClassVar, Literal, Union
 
 from ..errors import LlitError
 
@@ -24,6 +24,10 @@ from ..errors import LlitError
 @dataclass(frozen=True)
 class MethodConfig:
     """A method's coefficients (none for plain fine-tuning). Subclasses add fields."""
+
+    RECORD_DEFAULTS: ClassVar[dict[str, Any]] = {}
+    """coefficients added (or whose default changed) after results were recorded, with the value those
+    results ran with: a record without the key is read with this value, not today's default"""
 
     def resolve(self, sequence: str) -> MethodConfig:
         """The config with every "auto" value decided for `sequence`; called once, before training."""

@@ -6,8 +6,12 @@ The pool's mechanics are in `llit_bench/models/pool.py`. What trains when:
   then only the pool trains, on every task;
 - backbone = "first-task": on the first task the whole DT trains together with the pool; from the
   second task on, only the pool trains;
-- backbone = "auto" (default): "pretrain" on a sequence that declares a pre-training set
-  (`PRETRAINING_SETS`: cw10 and cw20 → mt40), else "first-task" (smoke, mixed, single-task).
+- backbone = "shipped": the backbone pre-trained once on `pretrain_sequence` and committed with
+  its provenance (`backbones.py`, `llit_bench/backbones/`), checked on load, then only the pool
+  trains; `backbone_file` names another such file (a rebuilt or candidate backbone);
+- backbone = "auto" (default): "shipped" where the sequence's pre-training set has a shipped
+  backbone (`PRETRAINING_SETS`: cw10 and cw20 → mt40), "pretrain" where it declares a set without
+  one, else "first-task" (smoke, mixed, single-task).
 The choice is resolved when the method is built, and the result records it. When the backbone is
 frozen, so are its embeddings and action head (L2M's `freeze()`). Pre-training and its cache:
 `pretrain.py`. The pool trains at `pool_lr_scale` × the learning rate.
@@ -18,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -29,6 +33,7 @@ from ..errors import LlitError
 from ..models.dt import configure_optimizer
 from ..models.pool import LoRAPool, ModulationPool, state_query
 from ..tasks import PRETRAINING_SETS
+from .backbones import SHIPPED, load_backbone, run_record, shipped_path
 from .base import Method
 from .config import MethodConfig
 from .pretrain import pretrain_backbone
@@ -44,18 +49,24 @@ class L2MConfig(MethodConfig):
     """M, keys (and modulator sets) in the pool: L2M's 30 (Schmied et al. 2023)"""
     pull: float = 0.5
     """weight of the pull term that moves selected keys towards their queries: L2P's and L2M's 0.5"""
-    backbone: Literal["auto", "first-task", "pretrain"] = "auto"
-    """what the frozen backbone is (module docstring); auto: pretrain where the sequence declares a pre-training set"""
+    backbone: Literal["auto", "first-task", "pretrain", "shipped"] = "auto"
+    """what the frozen backbone is (module docstring); auto: the shipped one where the sequence's pre-training set has one"""
+    backbone_file: str | None = None
+    """backbone=shipped: this file (a .pt with its .json record beside it) in place of the shipped one"""
     pretrain_sequence: str | None = "auto"
     """the pre-training set; auto: the sequence's declared one (`tasks.PRETRAINING_SETS`: cw10, cw20 → mt40, as L2M pre-trains on MT40)"""
     pretrain_steps: int = 5000
-    """gradient steps of pre-training; sized to this CPU (L2M pre-trains for 1M steps)"""
+    """gradient steps of pre-training (backbone=pretrain; a shipped backbone's are in its record); L2M pre-trains for 1M"""
     pool_lr_scale: float = 10.0
     """the pool's learning rate over the DT's: L2M's 10× (1e-3 against 1e-4 for fine-tuning in its Meta-World configs)"""
-    adapter: Literal["ia3", "lora"] = "ia3"
-    """what each key owns: (IA)^3 vectors (ml-jku/L2M's `L2MIA3`), or LoRA adapters on q, v and the first MLP layer (its continual CW10 run's `l2m_lora`)"""
+    adapter: Literal["ia3", "lora"] = "lora"
+    """what each key owns: LoRA adapters on q, v and the first MLP layer (L2M's continual CW10 run's `l2m_lora`), or (IA)^3
+    vectors (ml-jku/L2M's `L2MIA3`). LoRA by measurement: on single cw10 tasks it reached 0.57–0.59 late success against
+    (IA)^3's 0.28–0.42 and finetune's 0.56 (benchmarks/results/backbone_sizing.json); results before it record ia3"""
     lora_rank: int = 8
     """rank of each LoRA adapter (adapter=lora): L2M's `l2m_lora` rank 8"""
+
+    RECORD_DEFAULTS: ClassVar[dict[str, Any]] = {"adapter": "ia3"}  # every result before the LoRA default ran (IA)^3
 
     def __post_init__(self):
         if self.lora_rank < 1:
@@ -64,11 +75,17 @@ class L2MConfig(MethodConfig):
     def resolve(self, sequence: str) -> L2MConfig:
         declared = PRETRAINING_SETS.get(sequence)
         seq = declared if self.pretrain_sequence == "auto" else self.pretrain_sequence
-        backbone = ("pretrain" if seq else "first-task") if self.backbone == "auto" else self.backbone
-        if backbone == "pretrain" and not seq:
+        auto = "shipped" if self.backbone_file or seq in SHIPPED else "pretrain" if seq else "first-task"
+        backbone = auto if self.backbone == "auto" else self.backbone
+        if backbone in ("pretrain", "shipped") and not seq and not self.backbone_file:
             raise LlitError(
                 f"l2m: sequence {sequence!r} declares no pre-training set; "
                 "pass --set pretrain_sequence=<sequence> (e.g. mt40) or --set backbone=first-task"
+            )
+        if backbone == "shipped" and not self.backbone_file and seq not in SHIPPED:
+            raise LlitError(
+                f"l2m: no shipped backbone for pre-training set {seq!r} (shipped: {', '.join(SHIPPED)}); "
+                "pass --set backbone=pretrain or --set backbone_file=<path.pt>"
             )
         return dataclasses.replace(self, pretrain_sequence=seq, backbone=backbone)
 
@@ -84,7 +101,12 @@ class L2M(Method):
         self.backbone_cache = None
         self.sequence_datas = []  # set by begin_sequence, for the pool-usage diagnostics only
         self.routing_counts = torch.zeros(self.ctx.n_tasks, self.cfg.pool_size, dtype=torch.long)  # (T, M) training selections
-        self._set_frozen(self.cfg.backbone == "pretrain")
+        self._set_frozen(self.pretrained)
+
+    @property
+    def pretrained(self) -> bool:
+        """the backbone comes from pre-training (and stays frozen from the start)"""
+        return self.cfg.backbone in ("pretrain", "shipped")
 
     def make_pool(self) -> torch.nn.Module:
         cfg = self.model_cfg
@@ -137,6 +159,12 @@ class L2M(Method):
             self.model.load_state_dict(pre.state_dict)
             self.pretrained_on, self.backbone_cache = pre.record, pre.cache
             self._set_frozen(True)
+        elif self.cfg.backbone == "shipped":
+            path = self.cfg.backbone_file or shipped_path(SHIPPED[self.cfg.pretrain_sequence])
+            state, record = load_backbone(path, self.ctx)
+            self.model.load_state_dict(state)
+            self.pretrained_on = run_record(record, "file" if self.cfg.backbone_file else "shipped")
+            self._set_frozen(True)
 
     def task_index_of(self, k: int, n: int) -> torch.Tensor | None:
         return None
@@ -174,7 +202,7 @@ class L2M(Method):
 
     def begin_task(self, task, data, steps):
         self.task, self.data, self.task_steps, self.steps_in_task = task, data, steps, 0
-        self._set_frozen(self.cfg.backbone == "pretrain" or task > 0)
+        self._set_frozen(self.pretrained or task > 0)
         self.pool.begin_task(task)
         self.optimizer = self.make_optimizer()
 
@@ -218,7 +246,7 @@ class L2M(Method):
         if "routing_counts" in state:  # checkpoints before the routing diagnostics lack it
             self.routing_counts = state["routing_counts"]
         self.pretrained_on = state["pretrained_on"]
-        self._set_frozen(self.cfg.backbone == "pretrain" or self.task > 0)
+        self._set_frozen(self.pretrained or self.task > 0)
 
     def config(self):
         return super().config() | {"backbone": self.cfg.backbone, "pretrained_on": self.pretrained_on}

@@ -12,6 +12,7 @@ Task-agnostic: nothing about the task reaches the policy at evaluation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
 
 from ..models.pool import PromptPool
 from .l2m import L2M, L2MConfig
@@ -25,6 +26,10 @@ class L2PConfig(L2MConfig):
     """Lp, tokens each key owns: L2P's 5"""
     top_n: int = 5
     """N, keys each window selects: L2P's 5"""
+    adapter: Literal["prompt"] = "prompt"
+    """what each key owns: prompt tokens prepended to the window (L2P's only kind)"""
+
+    RECORD_DEFAULTS: ClassVar[dict[str, Any]] = {}
 
 
 class L2P(L2M):

@@ -16,6 +16,7 @@ the record carries the weights' own sha256 so two machines can tell whether they
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -95,12 +96,7 @@ def pretrain_backbone(ctx: RunContext, sequence: str, steps: int, method_name: s
     if path is not None and path.exists():
         state, cache = torch.load(path, map_location="cpu", weights_only=True), "hit"
     else:
-        device = torch.device(ctx.device)
-        with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-            learner = _Pretraining(replace(ctx, progress=False), datas)
-            for _ in trange(int(steps), desc=f"pre-training on {sequence}", disable=not ctx.progress, leave=False):
-                learner.train_step()
-            state = learner.model.state_dict()
+        state = train_backbone(ctx, datas, int(steps), desc=f"pre-training on {sequence}")
         if path is not None:
             atomic_torch_save(path, state)  # two runs writing one key write the same bytes
         cache = "miss" if path is not None else "off"
@@ -109,13 +105,45 @@ def pretrain_backbone(ctx: RunContext, sequence: str, steps: int, method_name: s
     return Pretrained(state, record, cache)
 
 
+def train_backbone(
+    ctx: RunContext,
+    datas: list[TaskData],
+    steps: int,
+    desc: str = "pre-training",
+    snapshot: Callable[[int, dict[str, torch.Tensor]], None] | None = None,
+    snapshot_every: int = 0,
+) -> dict[str, torch.Tensor]:
+    """The weights after `steps` steps of the plain learner on `datas`; `snapshot(step, state)` is
+    called every `snapshot_every` steps on the way. The learning rate is constant after warm-up, so
+    the weights at step n of a longer run are those of a run of n steps (the sizing benchmark's
+    snapshots are the backbones `pretrain_backbone` would train)."""
+    device = torch.device(ctx.device)
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        learner = _Pretraining(replace(ctx, progress=False), datas)
+        for step in trange(1, steps + 1, desc=desc, disable=not ctx.progress, leave=False):
+            learner.train_step()
+            if snapshot is not None and snapshot_every and step % snapshot_every == 0:
+                snapshot(step, {k: v.detach().clone() for k, v in learner.model.state_dict().items()})
+        return learner.model.state_dict()
+
+
 def backbone_key(ctx: RunContext, record: dict[str, Any]) -> str:
     """sha256 of everything the pre-trained backbone depends on."""
+    return stable_hash(backbone_inputs(ctx, record), 32)
+
+
+def norm_sha256(ctx: RunContext) -> str:
+    """sha256 of the state statistics the backbone sees its inputs through."""
+    norm = ctx.norm
+    arrays = [norm.mean, norm.std] + [a for k in sorted(norm.by_domain) for a in norm.by_domain[k]]
+    return hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest()
+
+
+def backbone_inputs(ctx: RunContext, record: dict[str, Any]) -> dict[str, Any]:
+    """Everything the pre-trained weights depend on (JSON): the cache key's inputs, a shipped backbone's record."""
     package = Path(__file__).resolve().parents[1]
     files = sorted(f for dep in BACKBONE_CODE for f in ([package / dep] if dep.endswith(".py") else (package / dep).rglob("*.py")))
     code = b"".join(f.relative_to(package).as_posix().encode() + f.read_bytes() for f in files)
-    norm = ctx.norm
-    arrays = [norm.mean, norm.std] + [a for k in sorted(norm.by_domain) for a in norm.by_domain[k]]
     what = {
         "seed": ctx.seed,
         "model": asdict(ctx.model),
@@ -123,11 +151,11 @@ def backbone_key(ctx: RunContext, record: dict[str, Any]) -> str:
         "train": {k: getattr(ctx.train, k) for k in ("lr", "weight_decay", "warmup_steps", "grad_clip", "batch_size")},
         "bf16": amp_enabled(ctx.train),
         "pretrained_on": {k: record[k] for k in ("sequence", "steps", "datasets")},
-        "norm": hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest(),
+        "norm": norm_sha256(ctx),
         "torch": torch.__version__,
         "code": hashlib.sha256(code).hexdigest(),
     }
     device = torch.device(ctx.device)
     if device.type != "cpu":  # other kernels, other weights; CPU keys stay what they were
         what |= {"device": device.type, "bf16": amp_enabled(ctx.train, device)}
-    return stable_hash(what, 32)
+    return what

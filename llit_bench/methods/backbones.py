@@ -1,0 +1,205 @@
+"""Shipped pre-trained backbones: computed once, committed with their provenance, checked on load.
+
+A pool method's backbone (l2m, llit) is a DT pre-trained on tasks outside the sequence
+(`pretrain.py`). Pre-training it well costs more than a run (`benchmarks/results/backbone_sizing.json`),
+so the backbone is trained once and shipped like the language cache: `llit_bench/backbones/<name>.pt`
+(the state dict, fp32) beside `<name>.json`, its record:
+
+- `inputs`: everything the weights depend on (`pretrain.backbone_inputs`: seed, model, dims,
+  optimiser settings, the pre-training datasets' sha256s, the state statistics' hash, torch, code);
+- `weights_sha256`: of the tensors (`provenance.state_sha256`), checked on every load;
+- `command`, `git_revision`, `packages`, `hardware`, `seconds`: how it was made.
+
+Loading refuses a file whose tensors do not match the record (tampered or truncated), and a run
+whose model, dims or state statistics differ from those it was pre-trained for. `llit-bench backbone
+build <name>` retrains it from the committed datasets and says whether the weights came out equal.
+Every seed of a run starts from the one shipped backbone (pre-trained with seed 0): the seeds vary
+the pool, the batches and dropout, as L2M's runs share one pre-trained model.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..data.loading import TaskData
+from ..errors import LlitError
+from ..provenance import atomic_torch_save, atomic_write_text, git_revision, hardware, package_versions, state_sha256
+from .context import RunContext
+from .pretrain import backbone_inputs, backbone_key, norm_sha256
+
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "backbones"
+SHIPPED: dict[str, str] = {"mt40": "mt40"}
+"""pre-training sequence → the shipped backbone's name (`llit_bench/backbones/<name>.pt`)"""
+CHECKED = ("model", "dims", "norm")
+"""record entries a run must match to use a backbone (the weights would mean something else)"""
+
+
+def shipped_path(name: str) -> Path:
+    return SHIPPED_DIR / f"{name}.pt"
+
+
+def has_shipped(sequence: str | None) -> bool:
+    return sequence in SHIPPED and shipped_path(SHIPPED[sequence]).exists()
+
+
+def write_backbone(
+    path: str | Path,
+    state: dict[str, torch.Tensor],
+    ctx: RunContext,
+    sequence: str,
+    datas: list[TaskData],
+    steps: int,
+    seconds: float,
+    command: str,
+) -> dict[str, Any]:
+    """Write `path` (.pt) and its record (.json beside it), each atomically; return the record."""
+    path = Path(path)
+    state = {k: v.detach().cpu().contiguous() for k, v in state.items()}
+    pre = {"sequence": sequence, "steps": int(steps), "datasets": {d.dataset_id: d.sha256 for d in datas}}
+    record = {
+        "format": 1,
+        "name": path.stem,
+        "sequence": sequence,
+        "steps": int(steps),
+        "parameters": sum(v.numel() for v in state.values()),
+        "inputs": backbone_inputs(ctx, pre),
+        "key": backbone_key(ctx, pre),
+        "weights_sha256": state_sha256(state),
+        "seconds": round(float(seconds), 1),
+        "command": command,
+        "git_revision": git_revision(),
+        "packages": package_versions(),
+        "hardware": hardware(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    atomic_torch_save(path, state)
+    atomic_write_text(path.with_suffix(".json"), json.dumps(record, indent=1, sort_keys=True) + "\n")
+    return record
+
+
+def load_backbone(path: str | Path, ctx: RunContext) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The weights at `path` and their record, checked against the record and this run's model."""
+    path = Path(path)
+    meta = path.with_suffix(".json")
+    if not path.exists() or not meta.exists():
+        raise LlitError(
+            f"backbone {path}: {'weights' if not path.exists() else 'record ' + meta.name} missing; "
+            f"build it with `llit-bench backbone build {path.stem}` or pass --set backbone=pretrain"
+        )
+    record = json.loads(meta.read_text())
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated or not a torch file
+        raise LlitError(
+            f"backbone {path}: unreadable ({e.__class__.__name__}); rebuild it with `llit-bench backbone build {path.stem}`"
+        ) from None
+    if state_sha256(state) != record.get("weights_sha256"):
+        raise LlitError(
+            f"backbone {path}: its weights do not match the sha256 in {meta.name}; "
+            f"restore the committed file (git checkout {path}) or rebuild it with `llit-bench backbone build {path.stem}`"
+        )
+    here = {"model": asdict(ctx.model), "dims": asdict(ctx.dims), "norm": norm_sha256(ctx)}
+    for k in CHECKED:
+        if record["inputs"].get(k) != here[k]:
+            raise LlitError(
+                f"backbone {path.name} was pre-trained for another {k} than this run's "
+                f"({_diff(record['inputs'].get(k), here[k])}); pass --set backbone=pretrain to pre-train one for it"
+            )
+    return state, record
+
+
+def _diff(a: Any, b: Any) -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        keys = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        return ", ".join(f"{k}: {a.get(k)!r} there, {b.get(k)!r} here" for k in keys[:3])
+    return "the state statistics differ" if isinstance(a, str) else f"{a!r} there, {b!r} here"
+
+
+def run_record(record: dict[str, Any], source: str) -> dict[str, Any]:
+    """What a result records of the backbone it started from."""
+    keep = ("name", "sequence", "steps", "key", "weights_sha256", "git_revision")
+    return {"source": source, **{k: record.get(k) for k in keep}, "datasets": record["inputs"]["pretrained_on"]["datasets"]}
+
+
+SERVES = {"mt40": "cw10"}
+"""pre-training set → the sequence whose run context (dims, model, statistics) it is built under"""
+
+
+def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]:
+    """Check a shipped backbone against its record and the committed manifests; lines to print.
+    Raises on the first mismatch (the one-line error names it)."""
+    from ..store import manifest_entries, manifest_path
+
+    path = shipped_path(name)
+    if not path.with_suffix(".json").exists():
+        raise LlitError(f"no shipped backbone {name!r} (shipped: {', '.join(sorted(SHIPPED.values()))})")
+    record = json.loads(path.with_suffix(".json").read_text())
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if state_sha256(state) != record["weights_sha256"]:
+        raise LlitError(f"backbone {path}: its weights do not match the sha256 in {path.stem}.json; restore it (git checkout {path})")
+    sequence = record["sequence"]
+    entries = manifest_entries(manifest_path(sequence, manifest_dir))
+    used = record["inputs"]["pretrained_on"]["datasets"]
+    wrong = sorted(d for d, sha in used.items() if entries.get(d, {}).get("sha256") != sha)
+    missing = sorted(set(entries) - set(used))
+    if wrong or missing:
+        raise LlitError(
+            f"backbone {name}: pre-trained on datasets that differ from {manifest_path(sequence, manifest_dir)} "
+            f"({', '.join((wrong + missing)[:3])}); rebuild it with `llit-bench backbone build {name}`"
+        )
+    return [
+        f"{name}: {record['parameters']:,} parameters, {record['steps']} steps on {sequence} ({len(used)} datasets, "
+        f"all as in {manifest_path(sequence, manifest_dir)}), {record['seconds']:.0f} s to pre-train",
+        f"weights sha256 {record['weights_sha256']} (matches the file); built at {record.get('git_revision')} by `{record['command']}`",
+    ]
+
+
+def build_backbone(
+    name: str,
+    root: str | None,
+    manifest_dir: str = "datasets",
+    steps: int | None = None,
+    out: str | None = None,
+    progress: bool = True,
+) -> tuple[str, bool | None]:
+    """Pre-train the shipped backbone `name` again from the committed datasets; a line to print, and
+    whether the weights equal the shipped ones (None: nothing shipped to compare, or other steps)."""
+    import tempfile
+
+    from ..protocol.run import RunConfig, prepare
+    from ..tasks import get_sequence, get_task
+    from .pretrain import train_backbone
+
+    sequence = next((s for s, n in SHIPPED.items() if n == name), None)
+    if sequence is None:
+        raise LlitError(f"no shipped backbone {name!r} (shipped: {', '.join(sorted(SHIPPED.values()))})")
+    shipped = shipped_path(name).with_suffix(".json")
+    old = json.loads(shipped.read_text()) if shipped.exists() else None
+    steps = steps or (old["steps"] if old else None)
+    if not steps:
+        raise LlitError(f"backbone {name}: no shipped record to take the steps from; pass --steps N")
+    with tempfile.TemporaryDirectory() as tmp:
+        run = prepare(
+            RunConfig(
+                method="finetune", sequence=SERVES[sequence], protocol="lite", root=root, manifest_dir=manifest_dir, out=tmp, progress=False
+            )
+        )
+        ctx = replace(run.method.ctx, progress=progress)
+        datas = [ctx.datasets(get_task(t), "expert", sequence) for t in get_sequence(sequence)]
+        t0 = time.perf_counter()
+        state = train_backbone(ctx, datas, steps, desc=f"pre-training {name} on {sequence}")
+        seconds = time.perf_counter() - t0
+        target = Path(out or tmp) / f"{name}.pt"
+        record = write_backbone(target, state, ctx, sequence, datas, steps, seconds, command=f"llit-bench backbone build {name}")
+    where = f"written to {target}" if out else "not kept (pass --out DIR to keep it)"
+    if old is None or old["steps"] != steps:
+        return f"{name}: {steps} steps in {seconds:.0f} s, weights sha256 {record['weights_sha256']}; {where}", None
+    same = record["weights_sha256"] == old["weights_sha256"]
+    verdict = "equal to the shipped weights" if same else f"DIFFERENT from the shipped weights ({old['weights_sha256'][:16]}…)"
+    return f"{name}: {steps} steps in {seconds:.0f} s, weights sha256 {record['weights_sha256'][:16]}… {verdict}; {where}", same

@@ -1,0 +1,136 @@
+"""Shipped backbones: written with their record, loaded only when the weights and the run match it."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from llit_bench.cli import main
+from llit_bench.data import StateNormalizer, load_task_data
+from llit_bench.data.windows import SequenceDims
+from llit_bench.errors import LlitError
+from llit_bench.methods import build_method
+from llit_bench.methods.backbones import SHIPPED, check_shipped, has_shipped, load_backbone, shipped_path, write_backbone
+from llit_bench.methods.context import RunContext
+from llit_bench.methods.l2m import L2MConfig
+from llit_bench.methods.pretrain import norm_sha256, train_backbone
+from llit_bench.methods.train_config import TrainConfig
+from llit_bench.models.dt import DTConfig
+from llit_bench.protocol.spec import load_protocol
+from llit_bench.provenance import state_sha256
+from llit_bench.tasks import get_sequence, get_task
+
+
+@pytest.fixture
+def smoke(smoke_datasets, monkeypatch):
+    root, _ = smoke_datasets
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    datas = [load_task_data(get_task(t), f"llit/metaworld/{t.split('/')[1]}/expert-v0") for t in get_sequence("smoke")]
+    dims = SequenceDims(obs_dim=39, act_dim=4, max_timestep=200)
+    norm = StateNormalizer.fit(datas[0].observations, 39)
+
+    def ctx(n_layer=1):
+        model = DTConfig(39, 4, n_layer=n_layer, max_timestep=200)
+        return RunContext(TrainConfig(batch_size=8, amp="off"), model, dims, norm, seed=0, sequence="smoke", n_tasks=2)
+
+    return datas, ctx
+
+
+def _trained_state(ctx):
+    m = build_method("finetune", {}, ctx)
+    with torch.no_grad():
+        for p in m.model.parameters():
+            p.add_(0.01 * torch.randn_like(p))  # not the initialisation: loading must change the weights
+    return m.model.state_dict()
+
+
+def test_a_written_backbone_loads_frozen_and_is_recorded(smoke, tmp_path):
+    datas, ctx = smoke
+    state = _trained_state(ctx())
+    record = write_backbone(tmp_path / "b.pt", state, ctx(), "smoke", datas, 7, seconds=1.0, command="test")
+    assert json.loads((tmp_path / "b.json").read_text()) == record
+    assert record["parameters"] == sum(v.numel() for v in state.values())
+    assert record["inputs"]["pretrained_on"]["datasets"] == {d.dataset_id: d.sha256 for d in datas}
+    m = build_method("l2m", {"pool_size": 4, "backbone_file": str(tmp_path / "b.pt")}, ctx())
+    assert m.cfg.backbone == "shipped"
+    m.begin_sequence(datas)
+    assert all(torch.equal(m.model.state_dict()[k], v) for k, v in state.items())
+    assert not any(p.requires_grad for p in m.model.parameters())
+    assert m.pretrained_on["source"] == "file" and m.pretrained_on["weights_sha256"] == state_sha256(state)
+    assert m.pretrained_on["steps"] == 7
+    m.begin_task(0, datas[0], 3)  # only the pool trains on the first task too
+    assert {id(p) for p in m.trainable_parameters()} == {id(p) for p in m.pool.parameters()}
+
+
+def test_tampered_missing_or_foreign_backbones_are_refused(smoke, tmp_path):
+    datas, ctx = smoke
+    state = _trained_state(ctx())
+    write_backbone(tmp_path / "b.pt", state, ctx(), "smoke", datas, 7, seconds=1.0, command="test")
+    with pytest.raises(LlitError, match="pre-trained for another model than this run's .*n_layer: 1 there, 2 here"):
+        load_backbone(tmp_path / "b.pt", ctx(n_layer=2))
+    other = dict(state)
+    k = next(iter(other))
+    other[k] = other[k] + 1e-3
+    torch.save(other, tmp_path / "b.pt")
+    with pytest.raises(LlitError, match="weights do not match the sha256 in b.json"):
+        load_backbone(tmp_path / "b.pt", ctx())
+    (tmp_path / "b.pt").write_bytes(b"not a torch file")
+    with pytest.raises(LlitError, match="unreadable"):
+        load_backbone(tmp_path / "b.pt", ctx())
+    (tmp_path / "b.json").unlink()
+    with pytest.raises(LlitError, match="record b.json missing; build it with `llit-bench backbone build b`"):
+        load_backbone(tmp_path / "b.pt", ctx())
+
+
+def test_backbone_resolution():
+    assert L2MConfig().resolve("cw10").backbone == "shipped"  # mt40 has a shipped backbone
+    assert L2MConfig().resolve("smoke").backbone == "first-task"
+    assert L2MConfig(backbone_file="x.pt").resolve("single-hammer-v3").backbone == "shipped"
+    with pytest.raises(LlitError, match="declares no pre-training set"):
+        L2MConfig(backbone="shipped").resolve("smoke")
+    with pytest.raises(LlitError, match="no shipped backbone for pre-training set 'smoke'"):
+        L2MConfig(backbone="shipped", pretrain_sequence="smoke").resolve("smoke")
+
+
+@pytest.mark.skipif(not has_shipped("mt40"), reason="no shipped mt40 backbone in this checkout")
+def test_the_shipped_backbone_matches_its_record_the_manifests_and_a_cw10_run():
+    """Against the sources of truth: the tensors against the record, the datasets against
+    datasets/mt40.json, the model against what a cw10 lite run builds (as `protocol.run.prepare` does)."""
+    lines = check_shipped(SHIPPED["mt40"])
+    assert "matches the file" in lines[1]
+    record = json.loads(shipped_path("mt40").with_suffix(".json").read_text())
+    proto = load_protocol("lite", "cw10")
+    cards = [get_task(t) for t in get_sequence("cw10")]
+    dims = SequenceDims.of(cards)
+    # the committed statistics file serves Meta-World: the normaliser reads no dataset for it
+    norm = StateNormalizer.for_sequence([SimpleNamespace(card=c) for c in cards], dims.obs_dim, proto.state_statistics)
+    model = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
+    ctx = RunContext(TrainConfig(batch_size=proto.batch_size), model, dims, norm, seed=0, sequence="cw10", n_tasks=10)
+    state, loaded = load_backbone(shipped_path("mt40"), ctx)
+    assert loaded == record and record["inputs"]["norm"] == norm_sha256(ctx)
+    assert record["inputs"]["pretrained_on"]["sequence"] == "mt40" and record["steps"] == record["inputs"]["pretrained_on"]["steps"]
+    assert not set(record["inputs"]["pretrained_on"]["datasets"]) & {
+        f"llit/metaworld/{t.split('/')[1]}/expert-v0" for t in get_sequence("cw10")
+    }
+
+
+def test_a_snapshot_on_the_way_equals_a_shorter_pre_training(smoke):
+    """The sizing benchmark's snapshots are the backbones `pretrain_steps=n` trains: same weights."""
+    datas, ctx = smoke
+    snaps = {}
+    train_backbone(ctx(), datas, 6, snapshot=lambda step, state: snaps.__setitem__(step, state), snapshot_every=3)
+    short = train_backbone(ctx(), datas, 3)
+    assert sorted(snaps) == [3, 6]
+    assert state_sha256(snaps[3]) == state_sha256(short) != state_sha256(snaps[6])
+
+
+@pytest.mark.skipif(not has_shipped("mt40"), reason="no shipped mt40 backbone in this checkout")
+def test_backbone_check_command_reports_the_shipped_record(capsys):
+    assert main(["backbone", "check", "mt40"]) == 0
+    out = capsys.readouterr().out
+    assert "steps on mt40 (40 datasets, all as in datasets/mt40.json)" in out and "matches the file" in out
+    assert main(["backbone", "check", "nope"]) == 2
+    assert "no shipped backbone 'nope' (shipped: mt40)" in capsys.readouterr().err
