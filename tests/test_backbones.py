@@ -134,3 +134,24 @@ def test_backbone_check_command_reports_the_shipped_record(capsys):
     assert "steps on mt40 (40 datasets, all as in datasets/mt40.json)" in out and "matches the file" in out
     assert main(["backbone", "check", "nope"]) == 2
     assert "no shipped backbone 'nope' (shipped: mt40)" in capsys.readouterr().err
+
+
+def test_build_pre_trains_again_and_says_whether_the_weights_match(smoke_datasets, tmp_path, monkeypatch, capsys):
+    """`llit-bench backbone build` end to end on smoke (standing in for mt40): the first build has
+    nothing to compare with, a second equals it bit for bit, and a record with other weights fails."""
+    import llit_bench.methods.backbones as bb
+
+    root, manifest = smoke_datasets
+    monkeypatch.setattr(bb, "SHIPPED_DIR", tmp_path)
+    monkeypatch.setattr(bb, "SHIPPED", {"smoke": "smoke-bb"})
+    monkeypatch.setattr(bb, "SERVES", {"smoke": "smoke"})
+    args = ["backbone", "build", "smoke-bb", "--root", str(root), "--manifest-dir", str(manifest.parent), "--no-progress"]
+    assert main([*args, "--steps", "3", "--out", str(tmp_path)]) == 0
+    assert "3 steps in" in capsys.readouterr().out  # nothing shipped yet: no verdict
+    record = json.loads((tmp_path / "smoke-bb.json").read_text())
+    assert record["steps"] == 3 and record["command"] == "llit-bench backbone build smoke-bb"
+    assert main(args) == 0  # steps from the record; built in a temporary folder
+    assert "equal to the shipped weights; not kept" in capsys.readouterr().out
+    (tmp_path / "smoke-bb.json").write_text(json.dumps(record | {"weights_sha256": "0" * 64}))
+    assert main(args) == 1
+    assert "DIFFERENT from the shipped weights (0000000000000000…)" in capsys.readouterr().out

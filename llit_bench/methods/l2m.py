@@ -61,8 +61,8 @@ class L2MConfig(MethodConfig):
     """the pool's learning rate over the DT's: L2M's 10× (1e-3 against 1e-4 for fine-tuning in its Meta-World configs)"""
     adapter: Literal["ia3", "lora"] = "lora"
     """what each key owns: LoRA adapters on q, v and the first MLP layer (L2M's continual CW10 run's `l2m_lora`), or (IA)^3
-    vectors (ml-jku/L2M's `L2MIA3`). LoRA by measurement: on single cw10 tasks it reached 0.57–0.59 late success against
-    (IA)^3's 0.28–0.42 and finetune's 0.56 (benchmarks/results/backbone_sizing.json); results before it record ia3"""
+    vectors (ml-jku/L2M's `L2MIA3`). LoRA by measurement: on three single cw10 tasks it reached 0.57–0.59 mean late success against
+    (IA)^3's 0.28–0.41 and finetune's 0.56, one seed (benchmarks/results/backbone_sizing.json); results before it ran ia3"""
     lora_rank: int = 8
     """rank of each LoRA adapter (adapter=lora): L2M's `l2m_lora` rank 8"""
 
