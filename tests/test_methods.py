@@ -669,6 +669,31 @@ def test_llit_infers_the_task_from_states_alone_and_keeps_to_its_keys(setup):
     assert torch.equal(restored.proto_mean, m.proto_mean) and torch.equal(restored.proto_fitted, m.proto_fitted)
 
 
+def test_llit_descriptor_own_selects_among_the_told_tasks_keys(setup):
+    """llit-descriptor-own: the evaluated task's index picks its text and restricts selection to the
+    keys it trained on; without own keys (llit-descriptor) the same query may pick any key."""
+    from llit_bench.data.windows import sample_windows
+
+    datas, make = setup
+    rng = np.random.default_rng(0)
+    b = [sample_windows(d, 4, 1, SequenceDims(39, 4, 200), StateNormalizer.fit(datas[0].observations, 39), rng) for d in datas]
+    states, actions = torch.cat([x.states for x in b]), torch.cat([x.actions for x in b])
+    rtg, ts = torch.cat([x.rtg for x in b]), torch.cat([x.timesteps for x in b])
+    act_mask, discrete, told = torch.ones(8, 4), torch.zeros(8, dtype=torch.bool), torch.tensor([0] * 4 + [1] * 4)
+    picks = {}
+    for name in ("llit-descriptor", "llit-descriptor-own"):
+        m = make(name, pool_size=6, arm=False)
+        assert m.setting == "task-descriptor" and m.cfg.own_keys == (name == "llit-descriptor-own")
+        m.begin_sequence(datas)
+        m.routing_counts[0, 2], m.routing_counts[1, 4] = 50, 50  # task 0 trained only key 2, task 1 only key 4
+        m.routing_counts[1, 5] = 1  # under 1 % of task 1's batches: not its key
+        m.act(states, actions, rtg, ts, 0, act_mask, discrete, told)
+        picks[name] = m.selected_keys().tolist()
+        assert torch.equal(m.own_key_mask()[:, [2, 4]], torch.tensor([[True, False], [False, True]]))
+    assert picks["llit-descriptor-own"] == [2] * 4 + [4] * 4
+    assert picks["llit-descriptor"] != picks["llit-descriptor-own"]  # fresh keys U(-1, 1): the free argmax lands elsewhere
+
+
 def test_lora_pool_starts_as_identity_and_adapts_only_selected_keys(setup):
     """adapter=lora: each key's B A on q, v and the first MLP layer; B = 0 at first, so a fresh pool changes
     nothing; the per-sample low-rank term equals x A B; a step moves only the adapters of selected keys."""

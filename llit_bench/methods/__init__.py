@@ -36,6 +36,7 @@ METHODS: dict[str, str] = {
     "cotasp-lazy-d": "llit_bench.methods.cotasp:CoTASPLazyDict",
     "llit": "llit_bench.methods.llit_agnostic:LLIT",
     "llit-descriptor": "llit_bench.methods.llit:LLITDescriptor",
+    "llit-descriptor-own": "llit_bench.methods.llit:LLITDescriptorOwn",
     "llit-no-arm": "llit_bench.methods.llit:LLITNoARM",
     "llit-no-lang": "llit_bench.methods.llit:LLITNoLang",
     "llit-human": "llit_bench.methods.llit:LLITHuman",

@@ -38,7 +38,8 @@ import torch.nn.functional as F
 
 from ..models.arm import AuxiliaryRewardModel, spearman
 from ..models.pool import state_query
-from .l2m import L2M, L2MConfig
+from ..tasks import get_sequence, get_task
+from .l2m import L2M, SHARED, L2MConfig
 
 HELD_OUT = 0.1  # share of each dataset's episodes the ARM never trains on
 
@@ -65,6 +66,10 @@ class LLITConfig(L2MConfig):
     """ARM AdamW learning rate (the DT literature's 1e-3 scale for small transformers)"""
     arm_memory: int = 0
     """training states (with returns-to-go) kept per earlier task for the ARM to replay; 0: none"""
+    own_keys: bool = False
+    """at evaluation, select only among the keys the evaluated task trained on (≥ 1 % of its batches). On
+    llit-descriptor's cw10 lite v4 seed-0 model it raised P from 0.554 to 0.660 (benchmarks/results/
+    llit_agnostic_final.json); llit-descriptor-own turns it on, llit (task-agnostic) uses the inferred task's keys"""
 
 
 @dataclass(frozen=True)
@@ -87,6 +92,12 @@ class LLITNoLangConfig(LLITConfig):
     """the state-only query of L2M"""
 
 
+@dataclass(frozen=True)
+class LLITDescriptorOwnConfig(LLITConfig):
+    own_keys: bool = True
+    """at evaluation, select only among the keys the evaluated task trained on (≥ 1 % of its batches)"""
+
+
 class LLITDescriptor(L2M):
     """LLIT given the evaluated task's text at evaluation (task-descriptor): the upper bound of what the text is worth."""
 
@@ -103,6 +114,7 @@ class LLITDescriptor(L2M):
         self.arm_report: list[dict] = []
         self.seen: list[int] = []
         self.arm_mem: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # task -> (states (n, S), rtg (n,))
+        self.own: torch.Tensor | None = None  # (T, M) each task's own keys, taken at an episode's first step
 
     def evaluation_setting(self) -> str:
         texts = {(lang.content, lang.tips) for lang in self.language}
@@ -141,6 +153,32 @@ class LLITDescriptor(L2M):
 
     def train_task_index(self, batch):
         return torch.full((batch.states.shape[0],), self.current, dtype=torch.long, device=self.device)
+
+    # -- own-key selection at evaluation ----------------------------------------------------------
+    def own_key_mask(self) -> torch.Tensor:
+        """(T, M) bool: the keys each task chose in ≥ 1 % of its training batches (by content index);
+        a task without counts may use every key."""
+        position_ids = [get_task(t).id for t in get_sequence(self.ctx.sequence)]  # routing_counts' rows
+        counts = torch.zeros(len(self.task_ids), self.pool.size, device=self.routing_counts.device)
+        for pos, tid in enumerate(position_ids):
+            counts[self.task_ids.index(tid)] += self.routing_counts[pos].float()
+        share = counts / counts.sum(1, keepdim=True).clamp(min=1)
+        own = share >= SHARED
+        return own | ~own.any(1, keepdim=True)
+
+    def forward_eval(self, states, actions, rtg, timesteps, task_index):
+        if not self.cfg.own_keys:
+            return super().forward_eval(states, actions, rtg, timesteps, task_index)
+        self.pool.eval()
+        tokens = self.model.embed(states, actions, rtg, timesteps)  # (N, 3K', d)
+        if states.shape[1] == 1 or self.own is None:  # an episode's first step: nothing trains while it runs
+            self.own = self.own_key_mask().to(tokens.device)
+        query = self.query(tokens, None, task_index)
+        cos = F.normalize(query.float(), dim=-1) @ F.normalize(self.pool.keys, dim=-1).T  # (N, M)
+        idx = cos.masked_fill(~self.own[task_index], float("-inf")).argmax(1)
+        self.last_selection = idx
+        pred, _ = self.model(states, actions, rtg, timesteps, modulation=self.pool.modulation(idx), tokens=tokens)
+        return pred
 
     # -- the ARM --------------------------------------------------------------------------------
     def _states(self, data, rows=None) -> torch.Tensor:
@@ -276,6 +314,13 @@ class LLITDescriptor(L2M):
             },
         }
         return super().config() | {"language": lang}
+
+
+class LLITDescriptorOwn(LLITDescriptor):
+    """llit-descriptor selecting, at evaluation, only among the keys the evaluated task trained on."""
+
+    name = "llit-descriptor-own"
+    Config = LLITDescriptorOwnConfig
 
 
 class LLITNoARM(LLITDescriptor):

@@ -36,7 +36,6 @@ import torch.nn.functional as F
 from ..data.windows import sample_windows
 from ..models.pool import state_query
 from ..tasks import get_sequence, get_task
-from .l2m import SHARED
 from .llit import LLITConfig, LLITDescriptor
 
 VAR_FLOOR = 1e-4
@@ -115,15 +114,6 @@ class LLIT(LLITDescriptor):
         self.fit_prototype(self.current, data)  # the backbone may have trained in this task (backbone=first-task)
 
     # -- evaluation ------------------------------------------------------------------------------
-    def own_key_mask(self) -> torch.Tensor:
-        """(T, M) bool: the keys each task chose in ≥ 1 % of its training batches (by content index)."""
-        counts = torch.zeros(self.n_tasks, self.pool.size, device=self.routing_counts.device)
-        for pos, tid in enumerate(self.position_ids):
-            counts[self.task_ids.index(tid)] += self.routing_counts[pos].float()
-        share = counts / counts.sum(1, keepdim=True).clamp(min=1)
-        own = share >= SHARED
-        return own | ~own.any(1, keepdim=True)  # a task without counts may use every key
-
     def forward_eval(self, states, actions, rtg, timesteps, task_index):
         self.pool.eval()
         tokens = self.model.embed(states, actions, rtg, timesteps)  # (N, 3K', d)
