@@ -345,3 +345,21 @@ def test_committed_preview_board_rebuilds_and_says_it_is_one(tmp_path):
     for path in written:
         if path.suffix != ".png":
             assert path.read_bytes() == (preview / path.name).read_bytes(), f"{preview / path.name} differs from a fresh build"
+
+
+def test_marks_say_where_a_method_uses_language():
+    """The board marks language at evaluation (llit-descriptor, cotasp) apart from language in
+    training only (the task-agnostic llit), from the committed preview submissions."""
+    from llit_bench.leaderboard.build import summarise
+
+    preview = Path(__file__).resolve().parents[1] / "leaderboards" / "preview" / "submissions"
+    marks = {
+        n: summarise(json.loads((preview / f"{n}-cw10-lite.json").read_text()))["marks"]
+        for n in ("llit", "llit-descriptor", "cotasp", "l2m")
+    }
+    assert marks == {
+        "llit": "language in training only (task level, local)",
+        "llit-descriptor": "language (task level, local)",
+        "cotasp": "language (task descriptions)",
+        "l2m": "",
+    }

@@ -63,13 +63,15 @@ def summarise(sub: dict, references: dict | None = None, records: Path | None = 
     if row["setting"] == "joint":  # no task of its own to forget, learn or transfer to
         row["F"] = row["G"] = row["FT"] = None
     marks = []
+    lang = first.config.get("language")
+    sources = sorted({t["provenance"]["content"].get("backend", "?") for t in (lang or {}).get("tasks", {}).values()}) or ["?"]
     if first.uses_language:
-        lang = first.config.get("language")
         if lang is None:  # cotasp and its ablations: a sentence embedding of each task's written description
             marks.append("language (task descriptions)")
         else:
-            sources = sorted({t["provenance"]["content"].get("backend", "?") for t in lang.get("tasks", {}).values()}) or ["?"]
             marks.append(f"language ({lang.get('level', '?')} level, {'/'.join(sources)})")
+    elif lang is not None:  # task-agnostic llit: the language shapes training; evaluation sees observations only
+        marks.append(f"language in training only ({lang.get('level', '?')} level, {'/'.join(sources)})")
     row["marks"] = ", ".join(marks)
     row["hardware"] = runs[0].hardware.get("cpu", "?")
     verified = [v for r in sub["runs"] if (v := verification_of(r, records)) is not None]
