@@ -264,3 +264,13 @@ def test_damaged_inputs_are_one_line_errors(smoke_datasets, tmp_path):
     torch.save(state, ckpt)
     res = run_cli(_run_args(cfg.out, manifest.parent, "--method", "finetune"), root)
     assert res.returncode == 2 and f"checkpoint {ckpt} lacks the method's state" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_lite_mixed_is_lite_on_mixed_data():
+    """lite-mixed differs from lite in its data quality alone (and its name, text and sequences)."""
+    from llit_bench.protocol import load_protocol
+
+    lite, mixed = load_protocol("lite").to_dict(), load_protocol("lite-mixed", "cw10").to_dict()
+    assert mixed["quality"] == "mixed" and lite["quality"] == "expert"
+    differ = {k for k in lite if lite[k] != mixed[k]}
+    assert differ == {"id", "version", "description", "sequences", "quality"}
