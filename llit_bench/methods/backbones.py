@@ -155,8 +155,11 @@ def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]
         )
     return [
         f"{name}: {record['parameters']:,} parameters, {record['steps']} steps on {sequence} ({len(used)} datasets, "
-        f"all as in {manifest_path(sequence, manifest_dir)}), {record['seconds']:.0f} s to pre-train",
-        f"weights sha256 {record['weights_sha256']} (matches the file); built at {record.get('git_revision')} by `{record['command']}`",
+        f"all as in {manifest_path(sequence, manifest_dir)}), {record['seconds']:.0f} s of wall time to pre-train"
+        + (" (see the record's note)" if record.get("note") else ""),
+        f"weights sha256 {record['weights_sha256']} (matches the file); built "
+        + (f"at {record['git_revision']}" if record.get("git_revision") else "outside a git checkout")
+        + f" by `{record['command']}`",
     ]
 
 
