@@ -350,12 +350,14 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def _cmd_backbone(args: argparse.Namespace) -> int:
-    from .methods.backbones import build_backbone, check_shipped
+    from .methods.backbones import check_shipped
 
     if args.action == "check":
         for line in check_shipped(args.name, args.manifest_dir):
             print(line)
         return 0
+    from .backbone_build import build_backbone
+
     report, same = build_backbone(
         args.name,
         root=args.root,

@@ -15,7 +15,7 @@ LAYERS = [
     {"eval", "methods"},
     {"protocol"},
     {"leaderboard"},
-    {"grid", "cli"},
+    {"grid", "backbone_build", "cli"},
 ]
 LAYER_OF = {unit: i for i, units in enumerate(LAYERS) for unit in units}
 

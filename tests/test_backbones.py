@@ -139,12 +139,13 @@ def test_backbone_check_command_reports_the_shipped_record(capsys):
 def test_build_pre_trains_again_and_says_whether_the_weights_match(smoke_datasets, tmp_path, monkeypatch, capsys):
     """`llit-bench backbone build` end to end on smoke (standing in for mt40): the first build has
     nothing to compare with, a second equals it bit for bit, and a record with other weights fails."""
-    import llit_bench.methods.backbones as bb
+    import llit_bench.backbone_build as build
+    import llit_bench.methods.backbones as files
 
     root, manifest = smoke_datasets
-    monkeypatch.setattr(bb, "SHIPPED_DIR", tmp_path)
-    monkeypatch.setattr(bb, "SHIPPED", {"smoke": "smoke-bb"})
-    monkeypatch.setattr(bb, "SERVES", {"smoke": "smoke"})
+    monkeypatch.setattr(files, "SHIPPED_DIR", tmp_path)  # where shipped_path looks
+    monkeypatch.setattr(build, "SHIPPED", {"smoke": "smoke-bb"})
+    monkeypatch.setattr(build, "SERVES", {"smoke": "smoke"})
     args = ["backbone", "build", "smoke-bb", "--root", str(root), "--manifest-dir", str(manifest.parent), "--no-progress"]
     assert main([*args, "--steps", "3", "--out", str(tmp_path)]) == 0
     assert "3 steps in" in capsys.readouterr().out  # nothing shipped yet: no verdict
