@@ -83,9 +83,8 @@ def write_backbone(
     return record
 
 
-def load_backbone(path: str | Path, ctx: RunContext) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """The weights at `path` and their record, checked against the record and this run's model."""
-    path = Path(path)
+def _read_backbone(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The weights at `path` and their record, the tensors checked against the record's sha256."""
     meta = path.with_suffix(".json")
     if not path.exists() or not meta.exists():
         raise LlitError(
@@ -104,6 +103,13 @@ def load_backbone(path: str | Path, ctx: RunContext) -> tuple[dict[str, torch.Te
             f"backbone {path}: its weights do not match the sha256 in {meta.name}; "
             f"restore the committed file (git checkout {path}) or rebuild it with `llit-bench backbone build {path.stem}`"
         )
+    return state, record
+
+
+def load_backbone(path: str | Path, ctx: RunContext) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The weights at `path` and their record, checked against the record and this run's model."""
+    path = Path(path)
+    state, record = _read_backbone(path)
     here = {"model": asdict(ctx.model), "dims": asdict(ctx.dims), "norm": norm_sha256(ctx)}
     for k in CHECKED:
         if record["inputs"].get(k) != here[k]:
@@ -139,10 +145,7 @@ def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]
     path = shipped_path(name)
     if not path.with_suffix(".json").exists():
         raise LlitError(f"no shipped backbone {name!r} (shipped: {', '.join(sorted(SHIPPED.values()))})")
-    record = json.loads(path.with_suffix(".json").read_text())
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    if state_sha256(state) != record["weights_sha256"]:
-        raise LlitError(f"backbone {path}: its weights do not match the sha256 in {path.stem}.json; restore it (git checkout {path})")
+    _, record = _read_backbone(path)
     sequence = record["sequence"]
     entries = manifest_entries(manifest_path(sequence, manifest_dir))
     used = record["inputs"]["pretrained_on"]["datasets"]

@@ -115,6 +115,7 @@ class LLITDescriptor(L2M):
         self.seen: list[int] = []
         self.arm_mem: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}  # task -> (states (n, S), rtg (n,))
         self.own: torch.Tensor | None = None  # (T, M) each task's own keys, taken at an episode's first step
+        self.position_ids = [get_task(t).id for t in get_sequence(self.ctx.sequence)]  # routing_counts' rows
 
     def evaluation_setting(self) -> str:
         texts = {(lang.content, lang.tips) for lang in self.language}
@@ -158,9 +159,8 @@ class LLITDescriptor(L2M):
     def own_key_mask(self) -> torch.Tensor:
         """(T, M) bool: the keys each task chose in ≥ 1 % of its training batches (by content index);
         a task without counts may use every key."""
-        position_ids = [get_task(t).id for t in get_sequence(self.ctx.sequence)]  # routing_counts' rows
         counts = torch.zeros(len(self.task_ids), self.pool.size, device=self.routing_counts.device)
-        for pos, tid in enumerate(position_ids):
+        for pos, tid in enumerate(self.position_ids):
             counts[self.task_ids.index(tid)] += self.routing_counts[pos].float()
         share = counts / counts.sum(1, keepdim=True).clamp(min=1)
         own = share >= SHARED

@@ -35,7 +35,6 @@ import torch.nn.functional as F
 
 from ..data.windows import sample_windows
 from ..models.pool import state_query
-from ..tasks import get_sequence, get_task
 from .llit import LLITConfig, LLITDescriptor
 
 VAR_FLOOR = 1e-4
@@ -69,10 +68,8 @@ class LLIT(LLITDescriptor):
         self.proto_mean = torch.zeros(self.n_tasks, d)  # (T, d) per unique task (content index)
         self.proto_var = torch.ones(self.n_tasks, d)
         self.proto_fitted = torch.zeros(self.n_tasks, dtype=torch.bool)
-        self.position_ids = [get_task(t).id for t in get_sequence(self.ctx.sequence)]  # routing_counts' rows
         self.evidence: torch.Tensor | None = None  # (N, T) log-likelihood summed over the episode so far
         self.inferred: torch.Tensor | None = None  # (N,) k̂ of each row at the last evaluation step
-        self.own: torch.Tensor | None = None  # (T, M) each task's own keys, taken at an episode's first step
 
     def evaluation_setting(self) -> str:
         return self.setting
