@@ -64,8 +64,14 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 
 def _cmd_datasets(args: argparse.Namespace) -> int:
-    from .store import read_manifest, verify_dataset
+    from .store import add_blas_variant, read_manifest, verify_dataset
 
+    if args.action == "add-variant":
+        if len(args.manifests) != 1:
+            raise LlitError("datasets add-variant: give one manifest file (e.g. datasets/cw10.json)")
+        for line in add_blas_variant(args.manifests[0], args.root):
+            print(line)
+        return 0
     paths = [Path(p) for p in args.manifests] or sorted(Path(args.manifest_dir).glob("*.json"))
     paths = [p for p in paths if p.name != "expert_success.json"]
     if not paths:
@@ -398,8 +404,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_collect)
 
-    p = sub.add_parser("datasets", help="list or verify datasets against their manifests")
-    p.add_argument("action", choices=["list", "verify"])
+    p = sub.add_parser(
+        "datasets",
+        help="list or verify datasets against their manifests; add-variant records this machine's BLAS-kernel hashes",
+    )
+    p.add_argument("action", choices=["list", "verify", "add-variant"])
     p.add_argument("manifests", nargs="*", help="manifest files (default: every manifest in --manifest-dir)")
     p.add_argument("--manifest-dir", default="datasets")
     p.add_argument("--root", help="Minari datasets root")

@@ -6,7 +6,11 @@ A dataset `llit/<domain>/<task>/<quality>-v<N>` lives in Minari's layout under t
 holds the command line and package versions, which may differ between two runs that write the
 same data.
 
-A manifest, `datasets/<name>.json`, lists each dataset's id, size and sha256. Which manifest a
+A manifest, `datasets/<name>.json`, lists each dataset's id, size and sha256. The bytes of a
+Meta-World dataset depend on the OpenBLAS kernel NumPy runs (`llit_bench/numerics.py`): `sha256` is
+the reference collection's (SkylakeX kernels), and `sha256_by_blas` may add, per other kernel, the
+hash the entry's own command writes there (`llit-bench datasets add-variant`); a dataset matches
+its entry when its hash is any of them (`accepted_sha256`). Which manifest a
 sequence is checked against is explicit (`manifest_name`): its own (`smoke.json` for smoke), or
 the one its tasks were collected under (cw20 → cw10; single-hammer-v3 → cw10), never "the first
 manifest in the folder that lists the id".
@@ -115,15 +119,24 @@ def manifest_entries(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
         raise LlitError(f"manifest {path} is unreadable ({e.__class__.__name__}); restore it from the repository") from None
 
 
-def expected_sha256(
+def accepted_sha256(entry: dict[str, Any]) -> dict[str, str]:
+    """Every sha256 a manifest entry accepts -> which collection wrote it: "reference" (the entry's
+    `sha256`) or "blas:<kernel>" (`sha256_by_blas`, the same command where NumPy's OpenBLAS runs that kernel)."""
+    out = {entry["sha256"]: "reference"}
+    for kernel, sha in sorted((entry.get("sha256_by_blas") or {}).items()):
+        out.setdefault(sha, f"blas:{kernel}")
+    return out
+
+
+def manifest_sha256s(
     sequence: str, did: str, manifest_dir: str | os.PathLike = DEFAULT_MANIFEST_DIR, entries: dict[str, dict[str, Any]] | None = None
-) -> str:
-    """The sha256 the manifest of `sequence` records for dataset `did` (`entries`: that manifest, already read)."""
+) -> dict[str, str]:
+    """The sha256s the manifest of `sequence` accepts for dataset `did` (`accepted_sha256`; `entries`: that manifest, already read)."""
     path = manifest_path(sequence, manifest_dir)
     entries = manifest_entries(path) if entries is None else entries
     if did not in entries:
         raise LlitError(f"{did} is not in {path} (the manifest of {sequence}); collect it with `llit-bench collect --sequence {sequence}`")
-    return entries[did]["sha256"]
+    return accepted_sha256(entries[did])
 
 
 def dataset_entry(dataset_id: str, root: str | os.PathLike | None = None) -> dict[str, Any]:
@@ -147,11 +160,12 @@ def dataset_entry(dataset_id: str, root: str | os.PathLike | None = None) -> dic
 
 
 def update_manifest(path: str | os.PathLike, name: str, entries: list[dict[str, Any]]) -> None:
-    """Insert or replace entries (by id) in a manifest; written atomically, sorted for clean diffs."""
+    """Insert or replace entries (by id) in a manifest; written atomically, sorted for clean diffs. An
+    entry that already accepts the new dataset's hash (its reference or a BLAS variant) is kept as it is."""
     path = Path(path)
     manifest = read_manifest(path) if path.exists() else {"manifest_version": MANIFEST_VERSION, "name": name, "datasets": []}
     by_id = {e["id"]: e for e in manifest["datasets"]}
-    by_id.update({e["id"]: e for e in entries})
+    by_id.update({e["id"]: e for e in entries if e["id"] not in by_id or e["sha256"] not in accepted_sha256(by_id[e["id"]])})
     manifest["datasets"] = [by_id[k] for k in sorted(by_id)]
     atomic_write_text(path, json.dumps(manifest, indent=2) + "\n")
 
@@ -180,9 +194,64 @@ def verify_dataset(entry: dict[str, Any], root: str | os.PathLike | None = None)
     if n != entry["episodes"]:
         return f"{hdf5}: {n} episodes, manifest says {entry['episodes']}"
     digest = sha256_file(hdf5)
-    if digest != entry["sha256"]:
-        return f"{hdf5}: sha256 mismatch (manifest {entry['sha256'][:12]}…, file {digest[:12]}…)"
+    if digest not in accepted_sha256(entry):
+        variants = len(entry.get("sha256_by_blas") or {})
+        also = f" or its {variants} BLAS variant(s)" if variants else ""
+        return f"{hdf5}: sha256 mismatch (manifest {entry['sha256'][:12]}…{also}, file {digest[:12]}…)"
     return None
+
+
+def add_blas_variant(path: str | os.PathLike, root: str | os.PathLike | None = None) -> list[str]:
+    """Record, for each dataset of manifest `path` on disk whose bytes differ from the reference only
+    because NumPy ran another OpenBLAS kernel, its hash under `sha256_by_blas[<kernel>]`; atomically.
+
+    A dataset counts as the same collection when its metadata's command is the entry's and its
+    episodes, steps and size are the entry's. Refused (LlitError, manifest untouched): a dataset
+    collected with the reference kernel whose hash differs (a real difference, not a kernel's), one
+    whose kernel is unrecorded, and a kernel that already has another hash (not deterministic).
+    Returns one line per dataset saying what was done."""
+    from .numerics import PINNED_OPENBLAS_CORETYPE
+
+    path = Path(path)
+    manifest = read_manifest(path)
+    lines, changed = [], False
+    for entry in manifest["datasets"]:
+        did = entry["id"]
+        if not (data_dir(did, root) / DATA_FILE).exists():
+            lines.append(f"{did}: not on disk, skipped")
+            continue
+        problem = verify_dataset({**entry, "sha256_by_blas": {}}, root)
+        if problem is not None and "sha256 mismatch" not in problem:
+            raise LlitError(f"{problem}; re-collect it with `{entry.get('command')} --overwrite` before recording a variant")
+        here = dataset_entry(did, root)
+        for key in ("command", "episodes", "steps", "size_bytes"):
+            if here[key] != entry[key]:
+                raise LlitError(
+                    f"{did}: {key} {here[key]!r} differs from {path}'s {entry[key]!r}: another collection, not a BLAS variant; collect with `{entry['command']}`"
+                )
+        kernel = (read_metadata(did, root).get("llit", {}).get("blas") or {}).get("architecture")
+        if here["sha256"] == entry["sha256"]:
+            lines.append(f"{did}: the reference bytes ({kernel} kernel)")
+            continue
+        if not kernel:
+            raise LlitError(
+                f"{did}: its metadata records no OpenBLAS kernel; re-collect it with this llit-bench (`{entry['command']} --overwrite`)"
+            )
+        if kernel == PINNED_OPENBLAS_CORETYPE:
+            raise LlitError(
+                f"{did}: collected with the reference kernel {kernel} yet its sha256 differs from {path}'s: a real difference, not a BLAS variant"
+            )
+        variants = entry.setdefault("sha256_by_blas", {})
+        if variants.get(kernel, here["sha256"]) != here["sha256"]:
+            raise LlitError(
+                f"{did}: {path} already records {variants[kernel][:12]}… for kernel {kernel}, this file is {here['sha256'][:12]}…: collection is not deterministic on that kernel"
+            )
+        lines.append(f"{did}: {kernel} variant {here['sha256'][:12]}…" + (" (already recorded)" if kernel in variants else ", recorded"))
+        changed |= kernel not in variants
+        variants[kernel] = here["sha256"]
+    if changed:
+        atomic_write_text(path, json.dumps(manifest, indent=2) + "\n")
+    return lines
 
 
 def verify_manifest(path: str | os.PathLike, root: str | os.PathLike | None = None) -> list[str]:

@@ -4,7 +4,7 @@ import shutil
 import pytest
 
 from llit_bench.errors import LlitError
-from llit_bench.store import expected_sha256, manifest_path, read_manifest, verify_manifest
+from llit_bench.store import manifest_path, manifest_sha256s, read_manifest, verify_manifest
 
 from .conftest import run_cli
 
@@ -61,13 +61,13 @@ def test_each_sequence_is_checked_against_its_own_manifest(tmp_path):
     with pytest.raises(
         LlitError, match=r"manifest .*smoke\.json not found; collect the sequence \(`llit-bench collect --sequence smoke`\)"
     ):
-        expected_sha256("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
+        manifest_sha256s("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
     (tmp_path / "smoke.json").write_text('{"manifest_version": 1, "datasets": []}')
     with pytest.raises(LlitError, match=r"faucet-close-v3/expert-v0 is not in .*smoke\.json \(the manifest of smoke\)"):
-        expected_sha256("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
+        manifest_sha256s("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
     (tmp_path / "smoke.json").write_text("[1, 2")
     with pytest.raises(LlitError, match=r"manifest .*smoke\.json is unreadable"):
-        expected_sha256("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
+        manifest_sha256s("smoke", "llit/metaworld/faucet-close-v3/expert-v0", tmp_path)
 
 
 def test_a_run_uses_its_sequences_manifest_not_another_listing_the_id(smoke_datasets, tmp_path):
@@ -88,3 +88,69 @@ def test_a_run_uses_its_sequences_manifest_not_another_listing_the_id(smoke_data
     (man / "smoke.json").write_text(json.dumps(other))
     res = run_cli(args, root)
     assert res.returncode == 2 and f"differs from {man / 'smoke.json'}'s" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def _as_collected_on(root, entry, kernel):
+    """Rewrite a dataset's recorded OpenBLAS kernel (what `collect` writes from `numerics.blas_record`)."""
+    meta_path = root / entry["id"] / "data" / "metadata.json"
+    meta = json.loads(meta_path.read_text())
+    meta["llit"]["blas"] = {**(meta["llit"].get("blas") or {}), "architecture": kernel}
+    meta_path.write_text(json.dumps(meta))
+
+
+def test_add_variant_records_another_kernels_hash_which_then_verifies_and_validates(smoke_datasets, tmp_path):
+    """The manifest's reference hash is another kernel's (here: a made-up one); the files on disk were
+    written where NumPy ran Haswell kernels. add-variant records them; verify and the loader then accept
+    them, and the reference entry is kept."""
+    from llit_bench.data.loading import DatasetLoader
+    from llit_bench.store import accepted_sha256, add_blas_variant
+    from llit_bench.tasks import get_task
+
+    root, manifest = _copy(smoke_datasets, tmp_path)
+    doc = read_manifest(manifest)
+    on_disk = {e["id"]: e["sha256"] for e in doc["datasets"]}
+    for e in doc["datasets"]:
+        e["sha256"] = "0" * 64  # the reference collection's hash, which this machine cannot write
+        _as_collected_on(root, e, "Haswell")
+    manifest.write_text(json.dumps(doc))
+    assert all("sha256 mismatch (manifest 000000000000…, file" in p for p in verify_manifest(manifest, root))
+    lines = add_blas_variant(manifest, root)
+    assert [line.endswith(", recorded") and "Haswell variant" in line for line in lines] == [True, True]
+    after = read_manifest(manifest)["datasets"]
+    assert [e["sha256"] for e in after] == ["0" * 64] * 2  # the reference stays
+    assert [e["sha256_by_blas"] for e in after] == [{"Haswell": on_disk[e["id"]]} for e in after]
+    assert verify_manifest(manifest, root) == []
+    assert [accepted_sha256(e)[on_disk[e["id"]]] for e in after] == ["blas:Haswell"] * 2
+    task = after[0]["task"]
+    loaded = DatasetLoader(str(root), tmp_path)(get_task(task), "expert", "smoke")
+    assert loaded.sha256 == on_disk[after[0]["id"]]
+    assert all(line.endswith("(already recorded)") for line in add_blas_variant(manifest, root))  # idempotent
+
+
+def test_add_variant_refuses_what_is_not_a_kernel_variant_and_leaves_the_manifest(smoke_datasets, tmp_path):
+    from llit_bench.store import add_blas_variant
+
+    root, manifest = _copy(smoke_datasets, tmp_path)
+    doc = read_manifest(manifest)
+    entry = doc["datasets"][0]
+    entry["sha256"] = "0" * 64
+    manifest.write_text(json.dumps(doc))
+    before = manifest.read_text()
+    _as_collected_on(root, entry, "SkylakeX")  # the reference kernel writing other bytes is a real difference
+    with pytest.raises(LlitError, match=r"collected with the reference kernel SkylakeX yet its sha256 differs"):
+        add_blas_variant(manifest, root)
+    _as_collected_on(root, entry, "Haswell")
+    entry["sha256_by_blas"] = {"Haswell": "1" * 64}  # an earlier Haswell collection wrote other bytes
+    manifest.write_text(json.dumps(doc))
+    before = manifest.read_text()
+    with pytest.raises(LlitError, match=r"already records 111111111111… for kernel Haswell.*not deterministic on that kernel"):
+        add_blas_variant(manifest, root)
+    del entry["sha256_by_blas"]
+    entry["episodes"] = 5  # another collection (more episodes) is not a variant
+    manifest.write_text(json.dumps(doc))
+    before = manifest.read_text()
+    with pytest.raises(LlitError, match=r"3 episodes, manifest says 5"):
+        add_blas_variant(manifest, root)
+    assert manifest.read_text() == before
+    res = run_cli(["datasets", "add-variant", str(manifest)], root)
+    assert res.returncode == 2 and "manifest says 5" in res.stderr and "Traceback" not in res.stderr

@@ -30,6 +30,7 @@ from ..numerics import blas_record, unpinned_warning
 from ..provenance import command_line, git_revision, package_versions, stable_hash
 from ..store import (
     STAGING,
+    accepted_sha256,
     dataset_entry,
     dataset_exists,
     dataset_id,
@@ -331,7 +332,7 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
 
 def manifest_for_collection(manifest: Path, entries: list[dict[str, Any]]) -> Path:
     """Where a collection's entries go: `manifest` when it is new or every entry it already has for
-    these ids is the same dataset (same sha256); else a manifest of its own beside it, named by the
+    these ids is the same dataset (a sha256 it accepts, `store.accepted_sha256`); else a manifest of its own beside it, named by the
     settings, so that a reference manifest is never rewritten."""
     if not manifest.exists():
         return manifest
@@ -339,7 +340,7 @@ def manifest_for_collection(manifest: Path, entries: list[dict[str, Any]]) -> Pa
         old = manifest_entries(manifest)
     except LlitError:
         old = {}
-    if all(e["id"] not in old or old[e["id"]]["sha256"] == e["sha256"] for e in entries):
+    if all(e["id"] not in old or e["sha256"] in accepted_sha256(old[e["id"]]) for e in entries):
         return manifest
     first = entries[0]
     return manifest.with_name(f"{manifest.stem}-{first['quality']}-e{first['episodes']}-s{first['seed']}.json")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from ..errors import LlitError
 from ..provenance import sha256_file
-from ..store import DATA_FILE, data_dir, expected_sha256, locate_dataset, manifest_entries, manifest_path, read_metadata
+from ..store import DATA_FILE, data_dir, locate_dataset, manifest_entries, manifest_path, manifest_sha256s, read_metadata
 from ..tasks import TaskCard
 
 
@@ -49,17 +50,23 @@ class TaskData:
 
 
 def load_task_data(
-    card: TaskCard, dataset_id: str, root: str | None = None, expected_sha256: str | None = None, manifest: str | Path = "the manifest"
+    card: TaskCard,
+    dataset_id: str,
+    root: str | None = None,
+    accepted_sha256: Collection[str] | None = None,
+    manifest: str | Path = "the manifest",
 ) -> TaskData:
-    """Read a dataset with h5py once (Minari's on-disk layout) into flat arrays; with `expected_sha256`,
-    refuse a file whose hash differs, naming `manifest` (the file the hash came from)."""
+    """Read a dataset with h5py once (Minari's on-disk layout) into flat arrays; with `accepted_sha256`
+    (the reference hash first), refuse a file whose hash is none of them, naming `manifest` (where they came from)."""
     import h5py
 
     hdf5 = data_dir(dataset_id, root) / DATA_FILE
     digest = sha256_file(hdf5)
-    if expected_sha256 is not None and digest != expected_sha256:
+    if accepted_sha256 is not None and digest not in accepted_sha256:
+        reference = next(iter(accepted_sha256))
+        also = f" (or its {len(accepted_sha256) - 1} BLAS variant(s))" if len(accepted_sha256) > 1 else ""
         raise LlitError(
-            f"{hdf5}: sha256 {digest[:12]}… differs from {manifest}'s {expected_sha256[:12]}…; "
+            f"{hdf5}: sha256 {digest[:12]}… differs from {manifest}'s {reference[:12]}…{also}; "
             "re-collect it, or pass --allow-dataset-mismatch to use it anyway (the result records the hash)"
         )
     try:
@@ -131,9 +138,9 @@ class DatasetLoader:
     def __call__(self, card: TaskCard, quality: str, sequence: str) -> TaskData:
         did = locate_dataset(card, quality, self.root)
         if did not in self.loaded:
-            expected = None if self.allow_mismatch else expected_sha256(sequence, did, self.manifest_dir, self.entries(sequence))
+            expected = None if self.allow_mismatch else manifest_sha256s(sequence, did, self.manifest_dir, self.entries(sequence))
             manifest = manifest_path(sequence, self.manifest_dir)
-            self.loaded[did] = load_task_data(card, did, self.root, expected_sha256=expected, manifest=manifest)
+            self.loaded[did] = load_task_data(card, did, self.root, accepted_sha256=expected, manifest=manifest)
         return self.loaded[did]
 
     def entries(self, sequence: str) -> dict:

@@ -29,7 +29,7 @@ from ..protocol.metrics import compute_metrics, p_standard_error
 from ..protocol.result import Result, canonical_name
 from ..protocol.schedule import schedule_of
 from ..protocol.spec import Protocol, load_protocol
-from ..store import dataset_id, manifest_entries, manifest_path
+from ..store import accepted_sha256, dataset_id, manifest_entries, manifest_path
 from ..tasks import get_sequence, get_task
 
 MIN_SEEDS = 3
@@ -142,7 +142,7 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
             out.append(f"{where}metrics.{k}: {r.metrics[k]} but the success matrix gives {v:.6g} under protocol {proto.id}")
     try:
         manifest = manifest_path(r.sequence.name, manifest_dir)
-        hashes = {k: e["sha256"] for k, e in manifest_entries(manifest).items()}
+        hashes = {k: accepted_sha256(e) for k, e in manifest_entries(manifest).items()}
     except LlitError as e:
         return out + [f"{where}sequence.name: {e}"]
     if len(r.datasets) != len(tasks):
@@ -155,8 +155,10 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
             )
         elif d["id"] not in hashes:
             out.append(f"{where}datasets[{i}].id: {d['id']} is not in {manifest}")
-        elif hashes[d["id"]] != d["sha256"]:
-            out.append(f"{where}datasets[{i}].sha256: {d['sha256'][:12]}… differs from {manifest}'s {hashes[d['id']][:12]}… ({d['id']})")
+        elif d["sha256"] not in hashes[d["id"]]:
+            reference = next(iter(hashes[d["id"]]))
+            also = " and its BLAS variants" if len(hashes[d["id"]]) > 1 else ""
+            out.append(f"{where}datasets[{i}].sha256: {d['sha256'][:12]}… differs from {manifest}'s {reference[:12]}…{also} ({d['id']})")
     return out
 
 

@@ -26,6 +26,7 @@ from ..eval import EnvPool, evaluate, evaluation_episodes
 from ..methods import Method, MethodConfig, RunContext, TrainConfig, method_class, method_config
 from ..models.dt import DTConfig
 from ..provenance import RUN_PACKAGES, atomic_torch_save, command_line, git_revision, hardware, package_versions
+from ..store import accepted_sha256
 from ..tasks import get_sequence, get_task
 from .metrics import compute_metrics, p_standard_error
 from .result import RESULT_SCHEMA_VERSION, MethodRecord, ProtocolRecord, Result, SequenceRecord, SuccessMatrix
@@ -104,8 +105,8 @@ class PreparedRun:
     """each task once, in first-occurrence order (cw20 repeats tasks)"""
     position_of: list[int]
     """sequence position -> index in eval_tasks"""
-    manifest_hashes: dict[str, str]
-    """dataset id -> sha256 in the sequence's manifest (empty when a mismatch is allowed and it has none)"""
+    manifest_hashes: dict[str, dict[str, str]]
+    """dataset id -> the sha256s the sequence's manifest accepts (`store.accepted_sha256`; empty when a mismatch is allowed and it has none)"""
     timing: dict[str, float]
 
     @property
@@ -225,7 +226,7 @@ def prepare(cfg: RunConfig, proto: Protocol | None = None) -> PreparedRun:
 
 def _manifest_hashes(cfg: RunConfig, loader: DatasetLoader) -> dict[str, str]:
     try:
-        return {k: e["sha256"] for k, e in loader.entries(cfg.sequence).items()}
+        return {k: accepted_sha256(e) for k, e in loader.entries(cfg.sequence).items()}
     except LlitError:
         if cfg.allow_dataset_mismatch:
             return {}
@@ -408,7 +409,7 @@ def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Re
         protocol=ProtocolRecord(proto.id, proto.version, proto.to_dict()),
         sequence=SequenceRecord(cfg.sequence, run.tasks),
         datasets=[
-            {"task": d.card.id, "id": d.dataset_id, "sha256": d.sha256, "in_manifest": in_manifest.get(d.dataset_id) == d.sha256}
+            {"task": d.card.id, "id": d.dataset_id, "sha256": d.sha256, "in_manifest": d.sha256 in in_manifest.get(d.dataset_id, {})}
             for d in run.datas
         ],
         state_normalisation=run.norm.describe(),
