@@ -56,6 +56,14 @@ def test_valid_submission_passes_and_edits_are_named(submission, tmp_path):
     wrong_hash = copy.deepcopy(sub)
     wrong_hash["runs"][0]["datasets"][0]["sha256"] = "0" * 64
     assert any(p.startswith("runs[0].datasets[0].sha256:") for p in submission_problems(wrong_hash, manifests))
+    # the same hash, recorded in the manifest as another OpenBLAS kernel's bytes of that dataset, is accepted
+    variant = tmp_path / "variant-manifests"
+    variant.mkdir()
+    doc = json.loads((Path(manifests) / "smoke.json").read_text())
+    entry = next(e for e in doc["datasets"] if e["id"] == sub["runs"][0]["datasets"][0]["id"])
+    entry["sha256_by_blas"] = {"Haswell": "0" * 64}
+    (variant / "smoke.json").write_text(json.dumps(doc))
+    assert not any(p.startswith("runs[0].datasets[0].sha256:") for p in submission_problems(wrong_hash, variant))
     old_proto = copy.deepcopy(sub)
     old_proto["runs"][2]["protocol"]["version"] = 0
     assert any(
@@ -299,6 +307,11 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
         assert r["A_better"] == int(((d < 0) if m in ("F", "G") else (d > 0)).sum())
         assert r["p"] >= 0.25  # three seeds: never below 2 / 2^3
     assert "smallest possible p is 0.25" in format_comparison(c) and "too narrow to trust" in format_comparison(c)
+    assert c["same_data"] == [True, True, True] and "dataset bytes" not in format_comparison(c)
+    other_kernel = copy.deepcopy(a)
+    other_kernel[0].datasets[0]["sha256"] = "0" * 64  # that seed's A run read another kernel's collection
+    d = compare(other_kernel, b)
+    assert d["same_data"].count(False) == 1 and "the same dataset bytes on 2 of 3" in format_comparison(d)
     # a difference of float noise (0.56 against 0.5599999999999999, as stored results hold) is a tie, not a win
     noisy = copy.deepcopy(a)
     for ra, rb in zip(sorted(noisy, key=lambda r: r.seed), sorted(b, key=lambda r: r.seed)):

@@ -669,6 +669,44 @@ def test_llit_infers_the_task_from_states_alone_and_keeps_to_its_keys(setup):
     assert torch.equal(restored.proto_mean, m.proto_mean) and torch.equal(restored.proto_fitted, m.proto_fitted)
 
 
+def test_llit_full_covariance_is_the_gaussian_log_likelihood_and_leaves_training_alone(setup):
+    """variance=full: each task's Σ_k = 0.9 S_k + 0.1 diag(S_k) + floor·I of its windows' queries, scored
+    as the full Gaussian; the prototypes are fitted under no_grad from their own random stream, so the
+    model trains exactly as with diagonal prototypes."""
+    from llit_bench.methods.llit_agnostic import SHRINK, VAR_FLOOR
+
+    datas, make = setup
+    runs = {}
+    for variance in ("shared", "full"):
+        m = make("llit", pool_size=6, arm_steps=5, prototype_windows=256, variance=variance)
+        m.begin_sequence(datas)
+        for t, d in enumerate(datas):
+            m.begin_task(t, d, 3)
+            for _ in range(3):
+                m.train_step()
+            m.end_task(t, d)
+        runs[variance] = m
+    full, shared = runs["full"], runs["shared"]
+    assert shared.proto_tril is None and full.proto_tril.shape == (2, 128, 128)
+    for part in ("model", "pool"):
+        pairs = zip(getattr(full, part).parameters(), getattr(shared, part).parameters())
+        assert all(torch.equal(a, b) for a, b in pairs), part
+    assert torch.equal(full.proto_mean, shared.proto_mean)
+    sigma = full.proto_tril[:2].double() @ full.proto_tril[:2].double().transpose(1, 2)
+    diag = torch.diagonal(sigma, dim1=1, dim2=2)
+    assert torch.all(diag >= VAR_FLOOR) and 0 < SHRINK < 1
+    q = F.normalize(torch.randn(5, 128), dim=-1)
+    want = torch.distributions.MultivariateNormal(full.proto_mean[:2].double(), covariance_matrix=sigma).log_prob(q.double()[:, None])
+    got = full.log_likelihood(q)
+    const = 0.5 * 128 * np.log(2 * np.pi)  # log_likelihood drops the constant
+    assert torch.allclose(got.double() - const, want, atol=1e-2, rtol=1e-5)
+    assert full.inference_confusion(windows=64)["prototype_floats_per_task"] == 2 * 128 + 128 * 128
+    restored = make("llit", pool_size=6, arm_steps=5, prototype_windows=256, variance="full")
+    restored.begin_sequence(datas)
+    restored.load_extra_state(full.extra_state())
+    assert torch.equal(restored.proto_tril, full.proto_tril)
+
+
 def test_llit_descriptor_own_selects_among_the_told_tasks_keys(setup):
     """llit-descriptor-own: the evaluated task's index picks its text and restricts selection to the
     keys it trained on; without own keys (llit-descriptor) the same query may pick any key."""

@@ -71,6 +71,10 @@ def _backbone(run: Result) -> str | None:
     return (run.method.config.get("pretrained_on") or {}).get("key")
 
 
+def _data(run: Result) -> tuple[str, ...]:
+    return tuple(d["sha256"] for d in run.datasets)
+
+
 def compare(runs_a: list[Result], runs_b: list[Result], references: dict | None = None) -> dict:
     """Per-seed differences A − B of P, F, G (and FT where both have it) over the seeds both have."""
     ids = {r.identity for r in runs_a + runs_b}
@@ -92,6 +96,9 @@ def compare(runs_a: list[Result], runs_b: list[Result], references: dict | None 
         "protocol": f"{protocol} v{version}",
         "seeds": seeds,
         "same_backbone": [_backbone(by_a[s]) is not None and _backbone(by_a[s]) == _backbone(by_b[s]) for s in seeds],
+        # a manifest accepts other OpenBLAS kernels' bytes of a dataset (store.accepted_sha256): a pair
+        # collected on two kernels is still one seed, but not the very same data
+        "same_data": [_data(by_a[s]) == _data(by_b[s]) for s in seeds],
         "metrics": {},
     }
     values = {m: ([by_a[s].metrics[m] for s in seeds], [by_b[s].metrics[m] for s in seeds]) for m in ("P", "F", "G")}
@@ -139,8 +146,10 @@ def format_comparison(c: dict) -> str:
     n = len(c["seeds"])
     shared = sum(c["same_backbone"])
     backbone = f"; the same pre-trained backbone on {shared} of {n}" if shared else ""
+    same_data = c.get("same_data", [True] * n)
+    data = "" if all(same_data) else f"; the same dataset bytes on {sum(same_data)} of {n} (the others: two OpenBLAS kernels' collections)"
     lines = [
-        f"{c['A']} − {c['B']} on {c['sequence']} · {c['protocol']}, seeds {', '.join(map(str, c['seeds']))}{backbone}",
+        f"{c['A']} − {c['B']} on {c['sequence']} · {c['protocol']}, seeds {', '.join(map(str, c['seeds']))}{backbone}{data}",
         f"{'metric':6s} {'A':>7s} {'B':>7s} {'A − B, mean ± std':>19s} {'episode SE':>10s} {'90 % interval':>17s} {'A better':>9s} {'sign-flip p':>11s}",
     ]
     for m, r in c["metrics"].items():

@@ -8,9 +8,10 @@ evaluation the method gets observations only, no task index and no text, and doe
    the mean μ_k and per-dimension variance σ²_k of q̂ = q_s / |q_s| over `prototype_windows`
    windows of its dataset, fitted by the frozen backbone when the task begins (and again when it
    ends, for a backbone that trained in it): 2 × d floats per task. An episode's evidence for task
-   k is the sum over its steps so far of the diagonal Gaussian log-likelihood log N(q̂_t; μ_k, σ²), σ²
-   the seen tasks' mean variance (`variance=shared`; `task`: each its own σ²_k);
-   k̂ = argmax of that sum (a sequential Bayes classifier with a flat prior over seen tasks).
+   k is the sum over its steps so far of the Gaussian log-likelihood log N(q̂_t; μ_k, Σ), Σ
+   diagonal with the seen tasks' mean variance (`variance=shared`), each task's own diagonal σ²_k
+   (`task`), or each task's full covariance Σ_k shrunk towards its diagonal (`full`: d² more floats
+   per task); k̂ = argmax of that sum (a sequential Bayes classifier with a flat prior over seen tasks).
    This is the design's "map from the state query to the content embedding": q̂ → k̂ → e_k̂.
 2. **Language in the query.** The pool's query is [q̂ ; α e_k̂], as llit-descriptor's with the
    inferred task's content in place of the evaluated task's.
@@ -39,6 +40,9 @@ from .llit import LLITConfig, LLITDescriptor
 
 VAR_FLOOR = 1e-4
 """smallest per-dimension variance of a prototype (q̂ is unit-norm: its dims are O(1/sqrt(d)))"""
+SHRINK = 0.1
+"""`variance=full`: Σ_k = (1 - SHRINK) S_k + SHRINK diag(S_k) + VAR_FLOOR I, S_k the windows' covariance
+(1024 windows for 128 dims: the sample covariance alone is noisy in its smallest directions)"""
 
 
 @dataclass(frozen=True)
@@ -47,11 +51,13 @@ class LLITAgnosticConfig(LLITConfig):
     """windows of a task's dataset its query prototype is fitted on (2 × d floats kept per task)"""
     own_keys: bool = True
     """at evaluation, select only among the keys the inferred task trained on (≥ 1 % of its batches)"""
-    variance: Literal["task", "shared"] = "shared"
-    """one per-dimension variance shared by every seen task (their mean), or each prototype's own. Shared:
-    a broad prototype cannot absorb the queries that fit no task well. Chosen on llit-descriptor's cw10
+    variance: Literal["task", "shared", "full"] = "shared"
+    """one per-dimension variance shared by every seen task (their mean), each prototype's own, or each
+    prototype's full covariance (shrunk, `SHRINK`). Shared over task: chosen on llit-descriptor's cw10
     lite v4 seed-0 model and final episodes (episode accuracy 0.80 against 0.55, P 0.456 against 0.380,
-    benchmarks/results/llit_agnostic_final.json), so seed 0 does not test this choice; seeds 1-2 do"""
+    benchmarks/results/llit_agnostic_final.json). Full: on held-out dataset episodes of cw10 with the
+    shipped backbone, 0.969 of steps inferred right against 0.881 shared (push-wall taken for push
+    0.17 of its steps against 0.41; benchmarks/results/task_inference_features.json)"""
 
 
 class LLIT(LLITDescriptor):
@@ -68,6 +74,8 @@ class LLIT(LLITDescriptor):
         self.proto_mean = torch.zeros(self.n_tasks, d)  # (T, d) per unique task (content index)
         self.proto_var = torch.ones(self.n_tasks, d)
         self.proto_fitted = torch.zeros(self.n_tasks, dtype=torch.bool)
+        # variance=full: the Cholesky factor L_k of each Σ_k (T, d, d); None otherwise
+        self.proto_tril = torch.eye(d).repeat(self.n_tasks, 1, 1) if self.cfg.variance == "full" else None
         self.evidence: torch.Tensor | None = None  # (N, T) log-likelihood summed over the episode so far
         self.inferred: torch.Tensor | None = None  # (N,) k̂ of each row at the last evaluation step
 
@@ -91,12 +99,23 @@ class LLIT(LLITDescriptor):
         q = self.unit_queries(b)
         self.proto_mean[k] = q.mean(0)
         self.proto_var[k] = q.var(0, unbiased=False).clamp(min=VAR_FLOOR)
+        if self.proto_tril is not None:
+            S = torch.cov(q.T.double())  # (d, d)
+            eye = torch.eye(S.shape[0], dtype=S.dtype)
+            sigma = (1 - SHRINK) * S + SHRINK * torch.diag(torch.diagonal(S)) + VAR_FLOOR * eye
+            self.proto_tril[k] = torch.linalg.cholesky(sigma).float()
         self.proto_fitted[k] = True
 
     def log_likelihood(self, q: torch.Tensor) -> torch.Tensor:
         """(B, T) diagonal Gaussian log-likelihood of unit queries q (B, d) under each task's prototype
         (up to a constant); -inf for tasks without one."""
         mu, var = self.proto_mean.to(q.device), self.proto_var.to(q.device)
+        if self.proto_tril is not None:  # full: -½ |L_k⁻¹ (q - μ_k)|² - Σ log diag L_k
+            L = self.proto_tril.to(q.device)  # (T, d, d)
+            diff = (q[None, :, :] - mu[:, None, :]).transpose(1, 2)  # (T, d, B)
+            z = torch.linalg.solve_triangular(L, diff, upper=False)  # (T, d, B)
+            ll = (-0.5 * (z**2).sum(1) - torch.diagonal(L, dim1=1, dim2=2).log().sum(-1)[:, None]).T  # (B, T)
+            return ll.masked_fill(~self.proto_fitted.to(q.device)[None], float("-inf"))
         if self.cfg.variance == "shared" and bool(self.proto_fitted.any()):
             var = var[self.proto_fitted.to(var.device)].mean(0, keepdim=True).expand_as(var)
         ll = -0.5 * (((q[:, None, :] - mu[None]) ** 2) / var[None] + var.log()[None]).sum(-1)
@@ -156,7 +175,7 @@ class LLIT(LLITDescriptor):
             "tasks": list(self.task_ids),
             "confusion": M.double().numpy().round(4).tolist(),
             "window_accuracy": round(float(M.diagonal().mean()), 4),
-            "prototype_floats_per_task": int(2 * self.model_cfg.n_embd),
+            "prototype_floats_per_task": int(2 * self.model_cfg.n_embd + (self.model_cfg.n_embd**2 if self.proto_tril is not None else 0)),
         }
 
     def diagnostics(self):
@@ -166,9 +185,14 @@ class LLIT(LLITDescriptor):
         return out
 
     def extra_state(self):
-        return super().extra_state() | {"proto_mean": self.proto_mean, "proto_var": self.proto_var, "proto_fitted": self.proto_fitted}
+        tril = {} if self.proto_tril is None else {"proto_tril": self.proto_tril}
+        return (
+            super().extra_state() | {"proto_mean": self.proto_mean, "proto_var": self.proto_var, "proto_fitted": self.proto_fitted} | tril
+        )
 
     def load_extra_state(self, state):
         super().load_extra_state(state)
         if "proto_mean" in state:  # a llit-descriptor checkpoint has none: `fit_prototype` makes them
             self.proto_mean, self.proto_var, self.proto_fitted = state["proto_mean"], state["proto_var"], state["proto_fitted"]
+            if self.proto_tril is not None and "proto_tril" in state:
+                self.proto_tril = state["proto_tril"]
