@@ -154,3 +154,20 @@ def test_add_variant_refuses_what_is_not_a_kernel_variant_and_leaves_the_manifes
     assert manifest.read_text() == before
     res = run_cli(["datasets", "add-variant", str(manifest)], root)
     assert res.returncode == 2 and "manifest says 5" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_collection_matching_a_kernel_variant_keeps_the_reference_entry(tmp_path):
+    """Re-collecting on a machine whose kernel's hash the manifest lists is the same dataset: the
+    manifest stays the reference (no sibling manifest, no entry replaced by the variant's)."""
+    from llit_bench.collect.runner import manifest_for_collection
+    from llit_bench.store import update_manifest
+
+    entry = {"id": "llit/x/t-v3/expert-v0", "sha256": "a" * 64, "sha256_by_blas": {"Haswell": "b" * 64}, "episodes": 3}
+    path = tmp_path / "seq.json"
+    path.write_text(json.dumps({"manifest_version": 1, "name": "seq", "datasets": [entry]}))
+    fresh = {"id": entry["id"], "sha256": "b" * 64, "episodes": 3, "quality": "expert", "seed": 0}
+    assert manifest_for_collection(path, [fresh]) == path
+    update_manifest(path, "seq", [fresh])
+    assert read_manifest(path)["datasets"] == [entry]
+    other = fresh | {"sha256": "c" * 64}  # bytes no kernel wrote: a collection of its own, beside the reference
+    assert manifest_for_collection(path, [other]) == tmp_path / "seq-expert-e3-s0.json"
