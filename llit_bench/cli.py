@@ -331,7 +331,8 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         tol = rec["tolerance"]
         for s in rec["seeds"]:
             how = "exact" if s["exact"] else f"max |Δ entry| {s['max_abs_diff']}, ΔP {s['dP']:+.3f}, ΔF {s['dF']:+.3f}"
-            print(f"{args.files[0]}: seed {s['seed']} rerun: {how}")
+            bytes_note = "" if s.get("same_dataset_bytes", True) else " (the rerun read another OpenBLAS kernel's bytes of the datasets)"
+            print(f"{args.files[0]}: seed {s['seed']} rerun: {how}{bytes_note}")
             if (first := s["first_difference"]) is not None:
                 print(
                     f"  {s['entries_differing']} entries differ; the first at step {first['step']}, {first['task']}: "

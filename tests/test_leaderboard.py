@@ -120,6 +120,7 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     records = tmp_path / "records"
     rec = verify(good, root=str(root), manifest_dir=str(manifests), records=records, exact=True)
     assert rec["passed"] and rec["exact"] and [s["seed"] for s in rec["seeds"]] == [0, 1, 2]  # every seed by default
+    assert all(s["same_dataset_bytes"] for s in rec["seeds"])  # the reruns read the very datasets the runs did
     assert all(s["max_abs_diff"] == 0.0 and s["first_difference"] is None and s["dP"] == 0.0 for s in rec["seeds"])
     assert rec["seeds"][0]["run_git_revision"] == sub["runs"][0]["git_revision"] and "git_revision" in rec
     assert sorted(p.stem for p in records.glob("*.json")) == sorted(run_sha256(r) for r in sub["runs"])

@@ -179,6 +179,8 @@ def verify(
                     "first_difference": _first_difference(recorded.success_matrix, a, b, differ),
                     "dP": round(fresh.metrics["P"] - recorded.metrics["P"], 6),
                     "dF": round(fresh.metrics["F"] - recorded.metrics["F"], 6),
+                    # False: the rerun read another OpenBLAS kernel's bytes of the datasets (store.accepted_sha256)
+                    "same_dataset_bytes": [d["sha256"] for d in fresh.datasets] == [d["sha256"] for d in recorded.datasets],
                     "run_git_revision": recorded.git_revision,
                     **({"rerun": str(fresh_path)} if keep else {}),
                 }
