@@ -377,3 +377,13 @@ def test_marks_say_where_a_method_uses_language():
         "cotasp": "language (task descriptions)",
         "l2m": "",
     }
+
+
+def test_the_hardware_column_names_each_machine_kind_a_rows_seeds_ran_on():
+    from llit_bench.leaderboard.build import machine_of
+
+    avx512 = {"cpu": "AMD EPYC", "torch_cpu_capability": "AVX512", "device": {"type": "cpu", "bf16": True}}
+    avx2 = {"cpu": "AMD EPYC", "torch_cpu_capability": "AVX2", "device": {"type": "cpu", "bf16": False}}
+    assert machine_of(avx512) == "AMD EPYC (AVX512, bf16 units)" and machine_of(avx2) == "AMD EPYC (AVX2, no bf16 units)"
+    assert machine_of({"cpu": "Intel(R) Xeon(R) Processor"}) == "Intel(R) Xeon(R) Processor"  # older results record less
+    assert machine_of({}) == "?"

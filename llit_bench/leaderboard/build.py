@@ -45,6 +45,17 @@ def bootstrap_interval(values: np.ndarray, level: float = 0.9, n: int = 10_000) 
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def machine_of(hardware: dict) -> str:
+    """The CPU and, where recorded, torch's vector ISA and whether it has bf16 units (where it has, the
+    default `amp=auto` trains in bf16, else fp32): two AMD EPYCs with and without AVX-512 run other
+    kernels and precisions, so their runs are not bit-comparable."""
+    cpu = hardware.get("cpu", "?")
+    cap = hardware.get("torch_cpu_capability")
+    bf16 = (hardware.get("device") or {}).get("bf16")
+    detail = ", ".join([cap] * bool(cap) + ([("bf16 units" if bf16 else "no bf16 units")] if bf16 is not None else []))
+    return f"{cpu} ({detail})" if detail else cpu
+
+
 def _aggregate(values: list[float]) -> tuple[float, float, float, float]:
     """Mean, sample std (0 for one seed) and the bootstrap interval of the mean."""
     v = np.array(values, dtype=float)
@@ -73,7 +84,7 @@ def summarise(sub: dict, references: dict | None = None, records: Path | None = 
     elif lang is not None:  # task-agnostic llit: the language shapes training; evaluation sees observations only
         marks.append(f"language in training only ({lang.get('level', '?')} level, {'/'.join(sources)})")
     row["marks"] = ", ".join(marks)
-    row["hardware"] = runs[0].hardware.get("cpu", "?")
+    row["hardware"] = "; ".join(dict.fromkeys(machine_of(r.hardware) for r in runs))  # each kind the seeds ran on
     verified = [v for r in sub["runs"] if (v := verification_of(r, records)) is not None]
     exact = all(v["run"]["exact"] for v in verified)
     row["verified"] = f"{len(verified)}/{len(runs)}" + (" exact" if exact else "") if verified else "no"
