@@ -387,3 +387,23 @@ def test_the_hardware_column_names_each_machine_kind_a_rows_seeds_ran_on():
     assert machine_of(avx512) == "AMD EPYC (AVX512, bf16 units)" and machine_of(avx2) == "AMD EPYC (AVX2, no bf16 units)"
     assert machine_of({"cpu": "Intel(R) Xeon(R) Processor"}) == "Intel(R) Xeon(R) Processor"  # older results record less
     assert machine_of({}) == "?"
+
+
+def test_where_a_checkout_kept_the_language_cache_is_not_a_setting():
+    """llit's committed preview seeds 0 and 1 ran from two checkouts whose language-cache paths differ:
+    they pack as one configuration; a changed text does not."""
+    from llit_bench.language.inference import cache_location
+
+    from .conftest import REPO
+
+    assert cache_location(REPO / "llit_bench" / "language" / "cache.json") == "llit_bench/language/cache.json"
+    assert cache_location("/elsewhere/cache.json") == "/elsewhere/cache.json"
+    sub = json.loads((REPO / "leaderboards" / "preview" / "submissions" / "llit-cw10-lite.json").read_text())
+    caches = {r["method"]["config"]["language"]["tasks"]["metaworld/hammer-v3"]["provenance"]["content"]["cache"] for r in sub["runs"]}
+    assert len(sub["runs"]) >= 2 and len(caches) >= 2  # the runs do record other paths
+    assert not [p for p in submission_problems(sub, REPO / "datasets", min_seeds=1) if "settings differ" in p]
+    edited = copy.deepcopy(sub)
+    edited["runs"][1]["method"]["config"]["language"]["tasks"]["metaworld/hammer-v3"]["content"] = "another text"
+    assert any(
+        "settings differ from runs[0]'s in method.config.language" in p for p in submission_problems(edited, REPO / "datasets", min_seeds=1)
+    )

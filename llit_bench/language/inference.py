@@ -38,6 +38,17 @@ CACHE_SCHEMA_VERSION = 1
 LEVELS = ("space", "task")
 SHIPPED_CACHE = Path(str(resources.files("llit_bench.language").joinpath("cache.json")))
 HUMAN_TEXT = Path(str(resources.files("llit_bench.language").joinpath("human.json")))
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the folder that holds llit_bench/
+
+
+def cache_location(path: str | os.PathLike) -> str:
+    """Where a text was read from, for provenance: inside the package, relative to it
+    (`llit_bench/language/cache.json`), so two checkouts record the same place; else the path."""
+    path = Path(path).resolve()
+    try:
+        return path.relative_to(PACKAGE_ROOT).as_posix()
+    except ValueError:
+        return str(path)
 
 
 @dataclass(frozen=True)
@@ -227,11 +238,11 @@ def task_language(
                     f"(hash {entry.get('prompt_hash')}, today's {h}); regenerate it: llit-bench infer --task {card.id} --level {level} --refresh"
                 )
             text = entry["text"]
-            provenance[kind] = entry["provenance"] | {"prompt_hash": h, "cache": str(where)}
+            provenance[kind] = entry["provenance"] | {"prompt_hash": h, "cache": cache_location(where)}
         elif (same := _same_prompt(h, paths)) is not None:
             text = same["text"]
             write_cache_entry(write_to, key, same)
-            provenance[kind] = same["provenance"] | {"prompt_hash": h, "cache": str(write_to)}
+            provenance[kind] = same["provenance"] | {"prompt_hash": h, "cache": cache_location(write_to)}
         else:
             if not generate:
                 raise LlitError(f"no cached {kind} for {card.id} ({level}, {model})")
@@ -249,7 +260,7 @@ def task_language(
             prov = loaded[0].provenance() | {"prompt_hash": h, "level": level, "llit_bench_version": __version__}
             prov["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
             write_cache_entry(write_to, key, {"prompt_hash": h, "text": text, "raw": raw, "provenance": prov})
-            provenance[kind] = prov | {"cache": str(write_to)}
+            provenance[kind] = prov | {"cache": cache_location(write_to)}
         answers[kind] = text
     return TaskLanguage(card.id, level, answers["content"], answers["tips"], provenance)
 
@@ -269,7 +280,7 @@ def human_language(task_id: str, level: str = "task") -> TaskLanguage:
             )
         entry = checked_entry(key, entry, HUMAN_TEXT)
         answers[kind] = entry["text"]
-        provenance[kind] = entry["provenance"] | {"cache": str(HUMAN_TEXT)}
+        provenance[kind] = entry["provenance"] | {"cache": cache_location(HUMAN_TEXT)}
     return TaskLanguage(task_id, level, answers["content"], answers["tips"], provenance)
 
 

@@ -229,6 +229,12 @@ def _configuration(run: dict) -> dict:
     if isinstance(config.get("pretrained_on"), dict):
         config["pretrained_on"].pop("key", None)
         config["pretrained_on"].pop("weights_sha256", None)
+    # where a checkout kept the language cache is not a setting (results before `cache_location` hold
+    # absolute paths, one per checkout): the texts, prompts and models are compared, not the path
+    for task in ((config.get("language") or {}).get("tasks") or {}).values():
+        for prov in (task.get("provenance") or {}).values() if isinstance(task, dict) else ():
+            if isinstance(prov, dict) and isinstance(prov.get("cache"), str):
+                prov["cache"] = prov["cache"].rpartition("llit_bench/")[2] if "llit_bench/" in prov["cache"] else prov["cache"]
     return {
         **{f"method.config.{k}": v for k, v in config.items()},
         "run_config.extra": run.get("run_config", {}).get("extra", {}),
