@@ -10,7 +10,10 @@ backbone, frozen the whole run, its prototypes are the same too. On the final ev
 
 - `as_run`: as the run did (must reproduce the result's final row, else the script fails);
 - `full`: `variance=full`, each task's full query covariance (`llit_agnostic.SHRINK`);
-- `task`: each task's own diagonal variance.
+- `task`: each task's own diagonal variance;
+- `true_task`: llit's mechanics with the evaluated task's index in place of k̂ (its content, its own
+  keys, its tips): `llit-descriptor-own`'s final row on the same model, so `as_run` − `true_task`
+  is what inferring the task costs on this seed.
 
 It gives the final row (P) and the episodes' inferred-task confusion, not F or G (they need the
 task-end evaluations: a run with that setting). Writes `benchmarks/results/llit_inference_seed<S>.json`.
@@ -34,7 +37,7 @@ from llit_bench.protocol.run import SLOTS_PER_TASK, RunConfig, _episodes, prepar
 from llit_bench.provenance import atomic_write_text, git_revision, hardware, package_versions, sha256_file
 
 RESULTS = Path(__file__).parent / "results"
-ROWS = ("as_run", "full", "task")
+ROWS = ("as_run", "full", "task", "true_task")
 
 
 def main() -> None:
@@ -56,7 +59,7 @@ def main() -> None:
     out = RESULTS / f"llit_inference_seed{recorded['seed']}.json"
     rows, inference, seconds = {}, {}, {}
     for name in wanted:
-        variance = as_run if name == "as_run" else name
+        variance = name if name in ("full", "task") else as_run
         cfg = RunConfig(
             method="llit",
             sequence=recorded["sequence"]["name"],
@@ -77,10 +80,15 @@ def main() -> None:
                 m.fit_prototype(k, d)
         eps = _episodes(run, run.schedule[-1])
         pool = EnvPool.for_episodes(eps, per_task=SLOTS_PER_TASK, workers=cfg.eval_workers)
-        order, inferred_rounds = rounds(pool, eps), []
+        order, inferred_rounds, truth = rounds(pool, eps), [], {}
+        if name == "true_task":  # the evidence is 0 for the evaluated task and -1e6 for every other: k̂ = the true task
+            m.log_likelihood = lambda q, m=m, truth=truth: torch.where(
+                torch.arange(m.n_tasks)[None, :] == truth["t"][:, None], 0.0, -1e6
+            ).expand(q.shape[0], -1)
 
-        def act(states, actions, rtg, timesteps, pos, act_mask, discrete, task_index, m=m, inferred_rounds=inferred_rounds):
-            a = m.act(states, actions, rtg, timesteps, pos, act_mask, discrete, None)  # nothing about the task
+        def act(states, actions, rtg, timesteps, pos, act_mask, discrete, task_index, m=m, inferred_rounds=inferred_rounds, truth=truth):
+            truth["t"] = task_index  # read only by the true_task row's likelihood
+            a = m.act(states, actions, rtg, timesteps, pos, act_mask, discrete, None)  # the method is not told the task
             if states.shape[1] == 1:
                 inferred_rounds.append(m.inferred.clone())
             inferred_rounds[-1] = m.inferred.clone()  # the episode's inference after its latest step
@@ -112,19 +120,25 @@ def main() -> None:
     recorded_final = recorded["success_matrix"]["success"][-1]
     if "as_run" in rows and rows["as_run"]["success"] != recorded_final:
         raise SystemExit(f"as_run does not reproduce the run's final row: {rows['as_run']['success']} against {recorded_final}")
+    run_sha = sha256_file(run_dir / "result.json")
+    if out.exists() and (before := json.loads(out.read_text())).get("run", {}).get("result_sha256") == run_sha:
+        # the same run evaluated earlier with other rows: keep those, replace these
+        rows, inference, seconds = before["rows"] | rows, before["task_inference"] | inference, before["seconds"] | seconds
+        wanted = list(dict.fromkeys(list(before["rows"]) + wanted))
     doc = {
         "what": f"the final model of llit's {recorded['sequence']['name']} {recorded['protocol']['id']} v{recorded['protocol']['version']} run, seed {recorded['seed']}, on its final evaluation's episodes, with each task-inference covariance",
         "run": {
-            "result_sha256": sha256_file(run_dir / "result.json"),
+            "result_sha256": run_sha,
             "git_revision": recorded["git_revision"],
             "P": recorded["metrics"]["P"],
         },
         "tasks": recorded["sequence"]["tasks"],
+        "rows_evaluated": wanted,
         "rows": rows,
         "task_inference": inference,
         "as_run_reproduces_the_result": rows.get("as_run", {}).get("success") == recorded_final if "as_run" in rows else None,
         "seconds": seconds,
-        "command": f"python benchmarks/eval_llit_inference.py --root ROOT --run {run_dir} --rows {','.join(wanted)}",
+        "command": f"python benchmarks/eval_llit_inference.py --root ROOT --run {run_dir} --rows ROWS (once per group of rows_evaluated)",
         "git_revision": git_revision(),
         "hardware": hardware(),
         "package_versions": package_versions(["torch", "metaworld", "mujoco"]),
