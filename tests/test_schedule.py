@@ -101,7 +101,9 @@ def test_an_episode_does_not_depend_on_its_slot(smoke_datasets):
             out.append(evaluate(pool, eps, method.act, dims, norm, 20, 1.0))
         finally:
             pool.close()
-    assert np.array_equal(out[0].episode_return, out[1].episode_return)
+    # bit-equal where torch has AVX-512; on an AVX2-only AMD EPYC (2026-12-17) the policy's batched
+    # matmuls round differently with the batch's composition: returns 1e-8 apart, successes equal
+    assert np.allclose(out[0].episode_return, out[1].episode_return, rtol=1e-7, atol=0)
     assert np.array_equal(out[0].episode_success, out[1].episode_success)
     assert out[0].env_steps == out[1].env_steps == 8 * 40
 
