@@ -58,6 +58,7 @@ def main() -> None:
     as_run = extra.get("variance", "shared")
     out = RESULTS / f"llit_inference_seed{recorded['seed']}.json"
     rows, inference, seconds = {}, {}, {}
+    ckpt = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=False)  # read once, loaded into each row's method
     for name in wanted:
         variance = name if name in ("full", "task") else as_run
         cfg = RunConfig(
@@ -71,7 +72,6 @@ def main() -> None:
         cfg.extra, cfg.progress = extra | {"variance": variance}, False
         run = prepare(cfg)
         m = run.method
-        ckpt = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=False)
         assert ckpt["progress"]["task"] == len(run.tasks), "the run has not finished"
         m.load_state_dict(ckpt["method"], None, run.proto.steps_per_task)
         if variance != as_run:  # the checkpoint's prototypes are the run's kind: fit this kind's (same windows)
