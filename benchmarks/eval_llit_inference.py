@@ -22,6 +22,7 @@ task-end evaluations: a run with that setting). Writes `benchmarks/results/llit_
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import time
@@ -73,7 +74,7 @@ def main() -> None:
         run = prepare(cfg)
         m = run.method
         assert ckpt["progress"]["task"] == len(run.tasks), "the run has not finished"
-        m.load_state_dict(ckpt["method"], None, run.proto.steps_per_task)
+        m.load_state_dict(copy.deepcopy(ckpt["method"]), None, run.proto.steps_per_task)  # refits write in place
         if variance != as_run:  # the checkpoint's prototypes are the run's kind: fit this kind's (same windows)
             m.cfg = dataclasses.replace(m.cfg, variance=variance)
             for k, d in enumerate(m.sequence_datas):
