@@ -627,7 +627,7 @@ def test_llit_infers_the_task_from_states_alone_and_keeps_to_its_keys(setup):
         m.end_task(t, d)
     assert m.proto_fitted[:2].all() and m.proto_mean.shape == (2, 128)
     # the closed form of the diagonal Gaussian log-likelihood (up to the constant): one shared variance
-    # (the default, the seen tasks' mean) or each task's own
+    # (the seen tasks' mean) or each task's own
     q = F.normalize(torch.randn(3, 128), dim=-1)
     mu, var = m.proto_mean[:2], m.proto_var[:2]
     for variance, v in (("shared", [var.mean(0)] * 2), ("task", [var[0], var[1]])):

@@ -9,9 +9,9 @@ evaluation the method gets observations only, no task index and no text, and doe
    windows of its dataset, fitted by the frozen backbone when the task begins (and again when it
    ends, for a backbone that trained in it): 2 × d floats per task. An episode's evidence for task
    k is the sum over its steps so far of the Gaussian log-likelihood log N(q̂_t; μ_k, Σ), Σ
-   diagonal with the seen tasks' mean variance (`variance=shared`), each task's own diagonal σ²_k
-   (`task`), or each task's full covariance Σ_k shrunk towards its diagonal (`full`: d² more floats
-   per task); k̂ = argmax of that sum (a sequential Bayes classifier with a flat prior over seen tasks).
+   each task's full covariance Σ_k shrunk towards its diagonal (`variance=full`, the default: d² more
+   floats per task), diagonal with the seen tasks' mean variance (`shared`, the default of every llit
+   result before 2026-12-18), or each task's own diagonal σ²_k (`task`); k̂ = argmax of that sum (a sequential Bayes classifier with a flat prior over seen tasks).
    This is the design's "map from the state query to the content embedding": q̂ → k̂ → e_k̂.
 2. **Language in the query.** The pool's query is [q̂ ; α e_k̂], as llit-descriptor's with the
    inferred task's content in place of the evaluated task's.
@@ -51,13 +51,16 @@ class LLITAgnosticConfig(LLITConfig):
     """windows of a task's dataset its query prototype is fitted on (2 × d floats kept per task)"""
     own_keys: bool = True
     """at evaluation, select only among the keys the inferred task trained on (≥ 1 % of its batches)"""
-    variance: Literal["task", "shared", "full"] = "shared"
-    """one per-dimension variance shared by every seen task (their mean), each prototype's own, or each
-    prototype's full covariance (shrunk, `SHRINK`). Shared over task: chosen on llit-descriptor's cw10
-    lite v4 seed-0 model and final episodes (episode accuracy 0.80 against 0.55, P 0.456 against 0.380,
-    benchmarks/results/llit_agnostic_final.json). Full: on held-out dataset episodes of cw10 with the
-    shipped backbone, 0.969 of steps inferred right against 0.881 shared (push-wall taken for push
-    0.17 of its steps against 0.41; benchmarks/results/task_inference_features.json)"""
+    variance: Literal["task", "shared", "full"] = "full"
+    """each prototype's full covariance (shrunk, `SHRINK`), one per-dimension variance shared by every
+    seen task (their mean), or each prototype's own. Full, the default since 2026-12-18: on held-out
+    dataset episodes of cw10 with the shipped backbone, 0.969 of steps inferred right against 0.881
+    shared (push-wall taken for push 0.17 of its steps against 0.41;
+    benchmarks/results/task_inference_features.json), and on llit's cw10 lite v4 seed-1 final model
+    and episodes P 0.796 ± 0.014 against 0.550 (benchmarks/results/llit_inference_seed1.json).
+    Shared over task (the earlier default): on llit-descriptor's seed-0 model, episode accuracy 0.80
+    against 0.55 (benchmarks/results/llit_agnostic_final.json). Results made before the change record
+    `variance: shared` in their config, and `verify` reruns them with it"""
 
 
 class LLIT(LLITDescriptor):
@@ -107,10 +110,10 @@ class LLIT(LLITDescriptor):
         self.proto_fitted[k] = True
 
     def log_likelihood(self, q: torch.Tensor) -> torch.Tensor:
-        """(B, T) diagonal Gaussian log-likelihood of unit queries q (B, d) under each task's prototype
-        (up to a constant); -inf for tasks without one."""
+        """(B, T) Gaussian log-likelihood of unit queries q (B, d) under each task's prototype, with
+        the covariance `variance` names (up to a constant); -inf for tasks without one."""
         mu, var = self.proto_mean.to(q.device), self.proto_var.to(q.device)
-        if self.proto_tril is not None:  # full: -½ |L_k⁻¹ (q - μ_k)|² - Σ log diag L_k
+        if self.cfg.variance == "full":  # -½ |L_k⁻¹ (q - μ_k)|² - Σ log diag L_k
             L = self.proto_tril.to(q.device)  # (T, d, d)
             diff = (q[None, :, :] - mu[:, None, :]).transpose(1, 2)  # (T, d, B)
             z = torch.linalg.solve_triangular(L, diff, upper=False)  # (T, d, B)
