@@ -707,6 +707,42 @@ def test_llit_full_covariance_is_the_gaussian_log_likelihood_and_leaves_training
     assert torch.equal(restored.proto_tril, full.proto_tril)
 
 
+def test_l2m_infer_trains_as_l2m_and_routes_by_the_inferred_task(setup):
+    """l2m-infer: L2M's training (state query, no language, no ARM), so its pool and routing match
+    l2m's step for step; at evaluation it infers the task from the states and keeps to its keys."""
+    datas, make = setup
+    runs = {}
+    for name in ("l2m", "l2m-infer"):
+        m = make(name, pool_size=6, **({"prototype_windows": 256} if name == "l2m-infer" else {}))
+        m.begin_sequence(datas)
+        for t, d in enumerate(datas):
+            m.begin_task(t, d, 3)
+            for _ in range(3):
+                m.train_step()
+            m.end_task(t, d)
+        runs[name] = m
+    l2m, inf = runs["l2m"], runs["l2m-infer"]
+    assert torch.equal(l2m.routing_counts, inf.routing_counts)
+    for a, b in zip(l2m.pool.parameters(), inf.pool.parameters()):
+        assert torch.allclose(a, b, atol=1e-6)  # the query differs only by its normalisation
+    assert inf.setting == "task-agnostic" and not inf.uses_language and inf.arm is None
+    assert "language" not in inf.config() and inf.query_dim() == 128
+    assert inf.proto_fitted[:2].all() and inf.proto_tril is not None  # variance=full, llit's default
+    conf = inf.diagnostics()["task_inference"]
+    assert conf["window_accuracy"] >= 0.9
+    # evaluation: each row's key is one its inferred task trained on
+    from llit_bench.data.windows import sample_windows
+
+    rng = np.random.default_rng(1)
+    b = [sample_windows(d, 4, 1, SequenceDims(39, 4, 200), inf.norm, rng) for d in datas]
+    states, actions = torch.cat([x.states for x in b]), torch.cat([x.actions for x in b])
+    rtg, ts = torch.cat([x.rtg for x in b]), torch.cat([x.timesteps for x in b])
+    inf.evidence = None
+    inf.forward_eval(states, actions, rtg, ts, None)
+    own = inf.own_key_mask()
+    assert all(bool(own[k, j]) for k, j in zip(inf.inferred.tolist(), inf.last_selection.tolist()))
+
+
 def test_llit_descriptor_own_selects_among_the_told_tasks_keys(setup):
     """llit-descriptor-own: the evaluated task's index picks its text and restricts selection to the
     keys it trained on; without own keys (llit-descriptor) the same query may pick any key."""

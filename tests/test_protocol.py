@@ -32,7 +32,8 @@ FAST = {"arm_steps": 20}  # LLIT's ARM: a few steps are enough to exercise it
 
 
 # the CoTASP ablations are cotasp with other defaults (their mechanics: test_methods.py); one run-level check covers them
-VARIANTS = {"cotasp-d-frozen", "cotasp-alpha-frozen", "cotasp-both-frozen", "cotasp-lazy-d"}
+# variants whose class another entry runs end to end (l2m-infer: llit's class; its own unit test in test_methods)
+VARIANTS = {"cotasp-d-frozen", "cotasp-alpha-frozen", "cotasp-both-frozen", "cotasp-lazy-d", "l2m-infer"}
 
 
 @pytest.mark.parametrize("method", sorted(set(METHODS) - VARIANTS))

@@ -34,6 +34,7 @@ METHODS: dict[str, str] = {
     "cotasp-alpha-frozen": "llit_bench.methods.cotasp:CoTASPAlphaFrozen",
     "cotasp-both-frozen": "llit_bench.methods.cotasp:CoTASPBothFrozen",
     "cotasp-lazy-d": "llit_bench.methods.cotasp:CoTASPLazyDict",
+    "l2m-infer": "llit_bench.methods.llit_agnostic:L2MInfer",
     "llit": "llit_bench.methods.llit_agnostic:LLIT",
     "llit-descriptor": "llit_bench.methods.llit:LLITDescriptor",
     "llit-descriptor-own": "llit_bench.methods.llit:LLITDescriptorOwn",

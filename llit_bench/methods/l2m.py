@@ -1,4 +1,4 @@
-"""L2M (Schmied et al. 2023): a frozen Decision Transformer modulated by a pool of (IA)^3 vectors.
+"""L2M (Schmied et al. 2023): a frozen Decision Transformer modulated by a pool of adapters (LoRA by default, or (IA)^3).
 
 The pool's mechanics are in `llit_bench/models/pool.py`. What trains when:
 - backbone = "pretrain": before the first task the DT trains alone for `pretrain_steps` on

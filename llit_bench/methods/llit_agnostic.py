@@ -36,6 +36,7 @@ import torch.nn.functional as F
 
 from ..data.windows import sample_windows
 from ..models.pool import state_query
+from .l2m import L2M
 from .llit import LLITConfig, LLITDescriptor
 
 VAR_FLOOR = 1e-4
@@ -199,3 +200,38 @@ class LLIT(LLITDescriptor):
             self.proto_mean, self.proto_var, self.proto_fitted = state["proto_mean"], state["proto_var"], state["proto_fitted"]
             if self.proto_tril is not None and "proto_tril" in state:
                 self.proto_tril = state["proto_tril"]
+
+
+@dataclass(frozen=True)
+class L2MInferConfig(LLITAgnosticConfig):
+    query_language: bool = False
+    """L2M's state-only query, in training and at evaluation"""
+    arm: bool = False
+    """no auxiliary reward model: no language anywhere"""
+    lam: float = 0.0
+    """no shaping"""
+
+
+class L2MInfer(LLIT):
+    """L2M routing by an inferred task: l2m's training, llit's task inference at evaluation, no language.
+
+    Training is l2m's (state query, no language, no ARM); evaluation is llit's (the task inferred
+    from the states by its query prototype, then only that task's keys). llit against it is what the language adds to the same inference; it against l2m
+    is what the inference and the key rule add to L2M's key matching."""
+
+    name = "l2m-infer"
+    Config = L2MInferConfig
+
+    def begin_sequence(self, datas):
+        L2M.begin_sequence(self, datas)  # no language is loaded: none is used
+        self.cards = [d.card for d in self.sequence_datas]
+        self.task_ids = [c.id for c in self.cards]
+
+    def config(self):
+        return L2M.config(self)
+
+    def diagnostics(self):
+        out = L2M.diagnostics(self)
+        if self.sequence_datas and bool(self.proto_fitted.any()):
+            out["task_inference"] = self.inference_confusion()
+        return out
