@@ -70,6 +70,17 @@ def test_every_committed_result_rebuilds_its_method_config():
             assert cfg.resolve(run_["sequence"]["name"]) == cfg  # recorded resolved: nothing left to decide
 
 
+def test_llit_infers_with_the_full_covariance_by_default_and_old_records_keep_theirs():
+    """variance=full is llit's default since 2026-12-18; the committed llit results ran `shared`, and
+    rebuilding their config (what `verify` reruns) keeps it, recorded or not."""
+    assert method_config("llit", {}).variance == "full" and method_config("l2m-infer", {}).variance == "full"
+    run_ = json.loads((REPO / "leaderboards" / "preview" / "submissions" / "llit-cw10-lite.json").read_text())["runs"][0]
+    assert from_record("llit", run_["method"]["config"]).variance == run_["method"]["config"]["train"]["extra"]["variance"]
+    extra = {k: v for k, v in run_["method"]["config"]["train"]["extra"].items() if k != "variance"}
+    config = run_["method"]["config"] | {"train": run_["method"]["config"]["train"] | {"extra": extra}}
+    assert from_record("llit", config).variance == "shared"
+
+
 def test_every_committed_result_round_trips_through_result():
     files = [p for p in (REPO / "leaderboards").rglob("*.json") if "schemas" not in p.parts]
     n = 0

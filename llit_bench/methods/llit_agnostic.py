@@ -28,7 +28,7 @@ each task's data are inferred as each seen task (a lower bound: episodes accumul
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -62,6 +62,9 @@ class LLITAgnosticConfig(LLITConfig):
     Shared over task (the earlier default): on llit-descriptor's seed-0 model, episode accuracy 0.80
     against 0.55 (benchmarks/results/llit_agnostic_final.json). Results made before the change record
     `variance: shared` in their config, and `verify` reruns them with it"""
+
+    # a record without `variance` predates the full-covariance default: it ran shared
+    RECORD_DEFAULTS: ClassVar[dict[str, Any]] = LLITConfig.RECORD_DEFAULTS | {"variance": "shared"}
 
 
 class LLIT(LLITDescriptor):
@@ -210,6 +213,8 @@ class L2MInferConfig(LLITAgnosticConfig):
     """no auxiliary reward model: no language anywhere"""
     lam: float = 0.0
     """no shaping"""
+
+    RECORD_DEFAULTS: ClassVar[dict[str, Any]] = {}  # made after every default it has: its records carry them all
 
 
 class L2MInfer(LLIT):
