@@ -37,6 +37,17 @@ def setup(smoke_datasets, monkeypatch):
     return datas, make
 
 
+def train_sequence(m, datas, steps):
+    """Every task of `datas` in turn, `steps` gradient steps each, as the protocol calls a method."""
+    m.begin_sequence(datas)
+    for t, d in enumerate(datas):
+        m.begin_task(t, d, steps)
+        for _ in range(steps):
+            m.train_step()
+        m.end_task(t, d)
+    return m
+
+
 @pytest.mark.parametrize("name", ["l2", "ewc", "mas"])
 def test_regularisers_anchor_and_penalise(name, setup):
     datas, make = setup
@@ -679,12 +690,7 @@ def test_llit_full_covariance_is_the_gaussian_log_likelihood_and_leaves_training
     runs = {}
     for variance in ("shared", "full"):
         m = make("llit", pool_size=6, arm_steps=5, prototype_windows=256, variance=variance)
-        m.begin_sequence(datas)
-        for t, d in enumerate(datas):
-            m.begin_task(t, d, 3)
-            for _ in range(3):
-                m.train_step()
-            m.end_task(t, d)
+        train_sequence(m, datas, 3)
         runs[variance] = m
     full, shared = runs["full"], runs["shared"]
     assert shared.proto_tril is None and full.proto_tril.shape == (2, 128, 128)
@@ -714,12 +720,7 @@ def test_l2m_infer_trains_as_l2m_and_routes_by_the_inferred_task(setup):
     runs = {}
     for name in ("l2m", "l2m-infer"):
         m = make(name, pool_size=6, **({"prototype_windows": 256} if name == "l2m-infer" else {}))
-        m.begin_sequence(datas)
-        for t, d in enumerate(datas):
-            m.begin_task(t, d, 3)
-            for _ in range(3):
-                m.train_step()
-            m.end_task(t, d)
+        train_sequence(m, datas, 3)
         runs[name] = m
     l2m, inf = runs["l2m"], runs["l2m-infer"]
     assert torch.equal(l2m.routing_counts, inf.routing_counts)
