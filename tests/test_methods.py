@@ -715,7 +715,7 @@ def test_llit_full_covariance_is_the_gaussian_log_likelihood_and_leaves_training
 
 def test_l2m_infer_trains_as_l2m_and_routes_by_the_inferred_task(setup):
     """l2m-infer: L2M's training (state query, no language, no ARM), so its pool and routing match
-    l2m's step for step; at evaluation it infers the task from the states and keeps to its keys."""
+    l2m's bit for bit; at evaluation it infers the task from the states and keeps to its keys."""
     datas, make = setup
     runs = {}
     for name in ("l2m", "l2m-infer"):
@@ -724,8 +724,7 @@ def test_l2m_infer_trains_as_l2m_and_routes_by_the_inferred_task(setup):
         runs[name] = m
     l2m, inf = runs["l2m"], runs["l2m-infer"]
     assert torch.equal(l2m.routing_counts, inf.routing_counts)
-    for a, b in zip(l2m.pool.parameters(), inf.pool.parameters()):
-        assert torch.allclose(a, b, atol=1e-6)  # the query differs only by its normalisation
+    assert all(torch.equal(a, b) for a, b in zip(l2m.pool.parameters(), inf.pool.parameters()))
     assert inf.setting == "task-agnostic" and not inf.uses_language and inf.arm is None
     assert "language" not in inf.config() and inf.query_dim() == 128
     assert inf.proto_fitted[:2].all() and inf.proto_tril is not None  # variance=full, llit's default

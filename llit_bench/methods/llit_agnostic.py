@@ -232,6 +232,9 @@ class L2MInfer(LLIT):
         self.cards = [d.card for d in self.sequence_datas]
         self.task_ids = [c.id for c in self.cards]
 
+    def query(self, tokens, mask, task_index):
+        return L2M.query(self, tokens, mask, task_index)  # l2m's own (unnormalised) query: its training, bit for bit
+
     def config(self):
         return L2M.config(self)
 
