@@ -398,7 +398,7 @@ def test_where_a_checkout_kept_the_language_cache_is_not_a_setting():
 
     assert cache_location(REPO / "llit_bench" / "language" / "cache.json") == "llit_bench/language/cache.json"
     assert cache_location("/elsewhere/cache.json") == "/elsewhere/cache.json"
-    sub = json.loads((REPO / "leaderboards" / "preview" / "submissions" / "llit-cw10-lite.json").read_text())
+    sub = json.loads((REPO / "leaderboards" / "preview" / "superseded" / "submissions" / "llit-shared-cw10-lite.json").read_text())
     caches = {r["method"]["config"]["language"]["tasks"]["metaworld/hammer-v3"]["provenance"]["content"]["cache"] for r in sub["runs"]}
     assert len(sub["runs"]) >= 2 and len(caches) >= 2  # the runs do record other paths
     assert not [p for p in submission_problems(sub, REPO / "datasets", min_seeds=1) if "settings differ" in p]
