@@ -630,12 +630,7 @@ def test_llit_infers_the_task_from_states_alone_and_keeps_to_its_keys(setup):
     datas, make = setup
     m = make("llit", pool_size=6, arm_steps=5, prototype_windows=64)
     assert m.setting == "task-agnostic" and not m.uses_language and m.evaluation_setting() == "task-agnostic"
-    m.begin_sequence(datas)
-    for t, d in enumerate(datas):
-        m.begin_task(t, d, 4)
-        for _ in range(4):
-            m.train_step()
-        m.end_task(t, d)
+    train_sequence(m, datas, 4)
     assert m.proto_fitted[:2].all() and m.proto_mean.shape == (2, 128)
     # the closed form of the diagonal Gaussian log-likelihood (up to the constant): one shared variance
     # (the seen tasks' mean) or each task's own

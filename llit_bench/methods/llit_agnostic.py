@@ -7,11 +7,12 @@ evaluation the method gets observations only, no task index and no text, and doe
 1. **Task inference.** Each task seen so far has a prototype of the state queries its data gives:
    the mean μ_k and per-dimension variance σ²_k of q̂ = q_s / |q_s| over `prototype_windows`
    windows of its dataset, fitted by the frozen backbone when the task begins (and again when it
-   ends, for a backbone that trained in it): 2 × d floats per task. An episode's evidence for task
-   k is the sum over its steps so far of the Gaussian log-likelihood log N(q̂_t; μ_k, Σ), Σ
-   each task's full covariance Σ_k shrunk towards its diagonal (`variance=full`, the default: d² more
-   floats per task), diagonal with the seen tasks' mean variance (`shared`, the default of every llit
-   result before 2026-12-18), or each task's own diagonal σ²_k (`task`); k̂ = argmax of that sum (a sequential Bayes classifier with a flat prior over seen tasks).
+   ends, for a backbone that trained in it): 2d floats per task, d² more for `full`. An
+   episode's evidence for task k is the sum over its steps so far of the Gaussian log-likelihood log N(q̂_t; μ_k, Σ), Σ
+   each task's full covariance Σ_k shrunk towards its diagonal (`variance=full`, the default),
+   diagonal with the seen tasks' mean variance (`shared`, the default of every llit result before
+   2026-12-18), or each task's own diagonal σ²_k (`task`); k̂ = argmax of that sum (a sequential
+   Bayes classifier with a flat prior over seen tasks).
    This is the design's "map from the state query to the content embedding": q̂ → k̂ → e_k̂.
 2. **Language in the query.** The pool's query is [q̂ ; α e_k̂], as llit-descriptor's with the
    inferred task's content in place of the evaluated task's.
@@ -49,7 +50,7 @@ SHRINK = 0.1
 @dataclass(frozen=True)
 class LLITAgnosticConfig(LLITConfig):
     prototype_windows: int = 1024
-    """windows of a task's dataset its query prototype is fitted on (2 × d floats kept per task)"""
+    """windows of a task's dataset its query prototype is fitted on (2d floats kept per task, d² more for `full`)"""
     own_keys: bool = True
     """at evaluation, select only among the keys the inferred task trained on (≥ 1 % of its batches)"""
     variance: Literal["task", "shared", "full"] = "full"
@@ -221,8 +222,9 @@ class L2MInfer(LLIT):
     """L2M routing by an inferred task: l2m's training, llit's task inference at evaluation, no language.
 
     Training is l2m's (state query, no language, no ARM); evaluation is llit's (the task inferred
-    from the states by its query prototype, then only that task's keys). llit against it is what the language adds to the same inference; it against l2m
-    is what the inference and the key rule add to L2M's key matching."""
+    from the states by its query prototype, then only that task's keys). llit against it is what
+    the language adds to the same inference; it against l2m is what the inference and the key rule
+    add to L2M's key matching."""
 
     name = "l2m-infer"
     Config = L2MInferConfig
