@@ -122,6 +122,7 @@ def _coefficients(pairs: list[str] | None) -> dict:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from .protocol import RunConfig, Stopped, check_config, run, summary_table
+    from .protocol.run import twin_configs
 
     extra = _coefficients(args.set)
     cfg = RunConfig(
@@ -140,6 +141,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         device=args.device,
         logger=args.logger,
+        twins=[m for m in args.twins.split(",") if m],
     )
     check_config(cfg)  # a typo in --set fails now, before any data is read
     result = run(cfg)
@@ -148,6 +150,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 0
     print(summary_table(result))
     print(f"result: {cfg.run_dir() / 'result.json'}")
+    for twin in twin_configs(cfg):
+        print(f"twin result ({twin.method}, the same training): {twin.run_dir() / 'result.json'}")
     if (cfg.run_dir() / "success.png").exists():
         print(f"plot: {cfg.run_dir() / 'success.png'}")
     return 0
@@ -435,6 +439,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         choices=["auto", "csv", "tensorboard", "both"],
         help="log.csv always; TensorBoard event files in tb/ with tensorboard or both, or auto where it is installed",
+    )
+    p.add_argument(
+        "--twins",
+        default="",
+        metavar="M1,M2",
+        help="also evaluate these methods, which train exactly as --method does (e.g. --method l2m-infer --twins l2m), "
+        "on the same model: one training, a result for each",
     )
     p.set_defaults(func=_cmd_run)
 

@@ -1,13 +1,14 @@
 """The real `llit-bench run` entry point on the smoke sequence and protocol, for every method."""
 
 import json
+import re
 
 import numpy as np
 import pytest
 
 from llit_bench.errors import LlitError
 from llit_bench.methods import METHODS
-from llit_bench.protocol import Result, RunConfig, Stopped, compute_metrics, run
+from llit_bench.protocol import Result, RunConfig, Stopped, check_config, compute_metrics, run
 from llit_bench.protocol.routing import hijack_table
 from llit_bench.provenance import NUMERIC_CPU_FLAGS
 
@@ -33,7 +34,8 @@ FAST = {"arm_steps": 20}  # LLIT's ARM: a few steps are enough to exercise it
 
 # the CoTASP ablations are cotasp with other defaults (their mechanics: test_methods.py); one run-level check covers them
 # variants whose class another entry runs end to end (l2m-infer: llit's class; its own unit test in test_methods)
-VARIANTS = {"cotasp-d-frozen", "cotasp-alpha-frozen", "cotasp-both-frozen", "cotasp-lazy-d", "l2m-infer"}
+# (llit-descriptor-own: llit-descriptor's class; it runs as a twin of llit in test_twins_share_the_training_...)
+VARIANTS = {"cotasp-d-frozen", "cotasp-alpha-frozen", "cotasp-both-frozen", "cotasp-lazy-d", "l2m-infer", "llit-descriptor-own"}
 
 
 @pytest.mark.parametrize("method", sorted(set(METHODS) - VARIANTS))
@@ -142,14 +144,54 @@ def _run_args(out, manifest_dir, *extra: str) -> list[str]:
     ]
 
 
-def test_llit_resume_matches_uninterrupted(smoke_datasets, tmp_path):
-    """The ARM, the shaped returns and the pool's counts all come back from the checkpoint."""
-    full = run(_cfg(smoke_datasets, tmp_path / "a", "llit", extra=FAST))
-    cut = _cfg(smoke_datasets, tmp_path / "b", "llit", extra=FAST, max_steps=60)  # stops inside task 1
-    assert isinstance(run(cut), Stopped)
-    resumed = run(_cfg(smoke_datasets, tmp_path / "b", "llit", extra=FAST))
-    assert resumed.success_matrix == full.success_matrix and resumed.returns_matrix == full.returns_matrix
-    assert resumed.method.diagnostics["arm_rank_correlation"] == full.method.diagnostics["arm_rank_correlation"]
+def _same_run(twin: Result, alone: Result) -> None:
+    """A twin's result is the result of its method run alone, but for where it was trained."""
+    assert twin.success_matrix == alone.success_matrix and twin.returns_matrix == alone.returns_matrix
+    assert twin.metrics == alone.metrics and twin.method == alone.method  # config, setting, diagnostics (routing too)
+    assert {k: v for k, v in twin.run_config.items() if k not in ("out", "trained_by")} == {
+        k: v for k, v in alone.run_config.items() if k != "out"
+    }
+
+
+@pytest.mark.parametrize("trainer, twins", [("l2m-infer", ["l2m"]), ("llit", ["llit-descriptor", "llit-descriptor-own"])])
+def test_twins_share_the_training_and_equal_runs_alone(trainer, twins, smoke_datasets, tmp_path):
+    """One training, evaluated as each twin, equals each twin's run alone; the run is interrupted inside
+    task 1 and resumed, so the ARM, the shaped returns, the pool's counts and each twin's evaluations
+    so far must all come back from the checkpoint for the results to be equal."""
+    extra = FAST if trainer == "llit" else {}
+    assert isinstance(run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins, max_steps=60)), Stopped)
+    with pytest.raises(LlitError, match="belongs to a different run configuration"):  # the twins are part of the run
+        run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra))
+    trained = run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins))
+    alone = run(_cfg(smoke_datasets, tmp_path / "a", twins[0], extra=extra))
+    runs = tmp_path / "t" / "runs" / "smoke" / "smoke"
+    results = {m: Result.from_json((runs / m / "seed0" / "result.json").read_text()) for m in twins}
+    _same_run(results[twins[0]], alone)
+    assert trained.run_config["twins"] == twins and "trained_by" not in trained.run_config
+    for m, r in results.items():
+        assert r.method.name == m and r.run_config["trained_by"] == trainer and r.run_config["twins"] == []
+        assert r.timing["train_seconds"] == trained.timing["train_seconds"] and r.timing["eval_seconds"] > 0
+        assert (runs / m / "seed0" / "model.pt").exists() and not (runs / m / "seed0" / "checkpoint.pt").exists()
+    if trainer == "llit":  # told the task (llit-descriptor-own: and only its keys), against inferring it
+        assert {r.method.setting for r in results.values()} == {"task-descriptor"} and trained.method.setting == "task-agnostic"
+        assert results["llit-descriptor-own"].method.config["train"]["extra"]["own_keys"] is True
+
+
+@pytest.mark.parametrize(
+    "trainer, twins, overrides, message",
+    [
+        ("l2m", ["l2m-infer"], {}, "--twins: l2m trains only as itself; run --method with a method that trains as l2m-infer"),
+        ("llit", ["l2m"], {}, "--twins l2m: it does not train as llit (which trains as llit-descriptor); run it on its own"),
+        ("llit-descriptor-own", ["llit"], {}, "--twins llit: it does not train as llit-descriptor-own"),  # llit keeps prototypes
+        ("llit", ["llit"], {}, "--twins llit: it is the run's own method or listed twice"),
+        ("llit", ["llit-descriptor"], {"variance": "task"}, "--twins llit-descriptor: it has no setting 'variance' that --set gives llit"),
+        ("llit", ["sgd"], {}, "unknown method 'sgd'"),
+    ],
+)
+def test_twins_are_refused_where_the_registry_says_they_train_otherwise(trainer, twins, overrides, message, tmp_path):
+    cfg = RunConfig(method=trainer, sequence="smoke", protocol="smoke", out=str(tmp_path), extra=overrides, twins=twins)
+    with pytest.raises(LlitError, match=re.escape(message)):
+        check_config(cfg)
 
 
 def test_bad_input(smoke_datasets, tmp_path):

@@ -6,6 +6,7 @@ field with a docstring naming the default's source) and one line in `METHODS`.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from typing import Any
 
@@ -61,6 +62,32 @@ def build_method(name: str, overrides: dict[str, Any] | None, ctx: RunContext) -
     return method_class(name)(method_config(name, overrides), ctx)
 
 
+def check_twins(trainer: str, twins: list[str], overrides: dict[str, Any] | None = None) -> None:
+    """Refuse `--twins` that would not train exactly as `trainer` does, by the registry's classes (never
+    by the user's word): `trainer` must train as a method T (`Method.trains_as`) and hold T's state (a
+    subclass of it), and each twin must be T or a method that trains as T and keeps only T's state;
+    every `--set` key must be a setting of every twin, so both runs get it."""
+    if not twins:
+        return
+    cls = method_class(trainer)
+    if cls.trains_as is None:
+        raise LlitError(
+            f"--twins: {trainer} trains only as itself; run --method with a method that trains as {twins[0]} "
+            "(l2m-infer trains as l2m, llit and llit-descriptor-own as llit-descriptor)"
+        )
+    base = method_class(cls.trains_as)
+    for i, name in enumerate(twins):
+        other = method_class(name)
+        if name == trainer or name in twins[:i]:
+            raise LlitError(f"--twins {name}: it is the run's own method or listed twice; list each other method once")
+        same_training = name == cls.trains_as or other.trains_as == cls.trains_as
+        if not (same_training and issubclass(cls, base) and other.extra_state is base.extra_state):
+            raise LlitError(f"--twins {name}: it does not train as {trainer} (which trains as {cls.trains_as}); run it on its own")
+        missing = sorted(set(overrides or {}) - {f.name for f in dataclasses.fields(other.Config)})
+        if missing:
+            raise LlitError(f"--twins {name}: it has no setting {missing[0]!r} that --set gives {trainer}; run it on its own")
+
+
 def from_record(name: str, config: dict[str, Any]) -> MethodConfig:
     """The resolved config a result's method record (`method.name`, `method.config`) was run with;
     the same errors as `--set` when the record names a coefficient this version does not have."""
@@ -78,6 +105,7 @@ __all__ = [
     "RunContext",
     "TrainConfig",
     "build_method",
+    "check_twins",
     "field_docs",
     "from_record",
     "method_class",

@@ -47,6 +47,10 @@ class Method:
     task_aware = False
     joint = False  # sees every task's data from the start (multitask)
     uses_language = False  # receives, with each observation, the text of its task's descriptions (LLIT)
+    trains_as: str | None = None
+    """the method whose training this one's is, bit for bit, while holding all of its state (l2m-infer:
+    l2m): a run of this method can evaluate that one, and others that train as it, on the same model
+    (`llit-bench run --twins`, `adopt`); set only where a test shows the two runs' results equal"""
 
     def __init__(self, config: MethodConfig, ctx: RunContext):
         self.cfg = config.resolve(ctx.sequence)  # every "auto" decided now; the result records this
@@ -211,6 +215,15 @@ class Method:
         torch.set_rng_state(state["torch_rng"])
         if "cuda_rng" in state and self.device.type == "cuda":
             torch.cuda.set_rng_state(state["cuda_rng"], self.device)
+        self.place()
+
+    def adopt(self, trainer: Method) -> None:
+        """Take `trainer`'s trained state (model, position, extra state) so as to evaluate it as this
+        method: a twin (`trains_as`) shares a run's training instead of repeating it. Tensors are
+        copied where modules load them; nothing of the trainer is changed."""
+        self.model.load_state_dict(trainer.model.state_dict())
+        self.task, self.steps_in_task = trainer.task, trainer.steps_in_task
+        self.load_extra_state(trainer.extra_state())
         self.place()
 
     def extra_state(self) -> dict[str, Any]:

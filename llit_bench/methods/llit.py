@@ -321,6 +321,7 @@ class LLITDescriptorOwn(LLITDescriptor):
 
     name = "llit-descriptor-own"
     Config = LLITDescriptorOwnConfig
+    trains_as = "llit-descriptor"  # only its key rule at evaluation differs
 
 
 class LLITNoARM(LLITDescriptor):

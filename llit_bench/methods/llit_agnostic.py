@@ -75,6 +75,7 @@ class LLIT(LLITDescriptor):
     setting = "task-agnostic"
     uses_language = False  # at evaluation: observations only (the protocol passes no task index)
     Config = LLITAgnosticConfig
+    trains_as = "llit-descriptor"  # prototypes are fitted on their own RNG stream, without gradients
 
     def build(self):
         super().build()
@@ -228,6 +229,7 @@ class L2MInfer(LLIT):
 
     name = "l2m-infer"
     Config = L2MInferConfig
+    trains_as = "l2m"
 
     def begin_sequence(self, datas):
         L2M.begin_sequence(self, datas)  # no language is loaded: none is used

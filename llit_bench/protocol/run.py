@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from ..data.windows import SequenceDims, StateNormalizer
 from ..device import device_record, prepare_device, resolve_device
 from ..errors import Interrupted, LlitError
 from ..eval import EnvPool, evaluate, evaluation_episodes
-from ..methods import Method, MethodConfig, RunContext, TrainConfig, method_class, method_config
+from ..methods import Method, MethodConfig, RunContext, TrainConfig, check_twins, method_class, method_config
 from ..models.dt import DTConfig
 from ..provenance import RUN_PACKAGES, atomic_torch_save, command_line, git_revision, hardware, package_versions
 from ..store import accepted_sha256
@@ -75,6 +76,10 @@ class RunConfig:
     logger: str = "auto"
     """run logs beside the checkpoint: csv (log.csv), tensorboard (log.csv and tb/ event files), both, or
     auto (tensorboard where it is installed)"""
+    twins: list[str] = field(default_factory=list)
+    """methods that train exactly as this one (the registry's `trains_as`, e.g. l2m for l2m-infer),
+    evaluated at every evaluation on this run's model: one training, a result per method, each in its
+    own run folder and equal to a run of that method alone"""
 
     def run_dir(self) -> Path:
         return Path(self.out) / self.sequence / self.protocol / self.method / f"seed{self.seed}"
@@ -108,6 +113,9 @@ class PreparedRun:
     manifest_hashes: dict[str, dict[str, str]]
     """dataset id -> the sha256s the sequence's manifest accepts (`store.accepted_sha256`; empty when a mismatch is allowed and it has none)"""
     timing: dict[str, float]
+    twins: list[PreparedRun] = field(default_factory=list)
+    """`cfg.twins`: the same run with another method and config, never trained, given the trained state
+    (`Method.adopt`) before each of its evaluations"""
 
     @property
     def run_dir(self) -> Path:
@@ -137,6 +145,8 @@ class Progress:
     """(E, T) episodes behind each entry of `success`; 0 (and success None) where not evaluated"""
     routing: dict[str, Any] = field(default_factory=dict)
     """pool methods: what the evaluation rollouts selected (`RoutingLog`)"""
+    twins: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """each twin's own progress (a Progress as a dict): its evaluations, the run's training"""
 
 
 def check_config(cfg: RunConfig) -> MethodConfig:
@@ -149,18 +159,41 @@ def check_config(cfg: RunConfig) -> MethodConfig:
     get_sequence(cfg.sequence)
     load_protocol(cfg.protocol, cfg.sequence)
     config = method_config(cfg.method, cfg.extra)
+    check_twins(cfg.method, cfg.twins, cfg.extra)
+    for name in cfg.twins:
+        method_config(name, cfg.extra)
     resolve_device(cfg.device)
     wants_tensorboard(cfg.logger)
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise LlitError(f"--out {out} is a file; give a folder for the runs")
     try:
-        cfg.run_dir().mkdir(parents=True, exist_ok=True)
+        for c in [cfg, *twin_configs(cfg)]:
+            c.run_dir().mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise LlitError(
             f"--out {out}: cannot create {cfg.run_dir()} ({e.strerror or e.__class__.__name__}); give a writable folder"
         ) from None
     return config
+
+
+def twin_configs(cfg: RunConfig) -> list[RunConfig]:
+    """The run configuration of each of `cfg`'s twins: the same run under the twin's name."""
+    return [replace(cfg, method=name, twins=[]) for name in cfg.twins]
+
+
+@contextmanager
+def _torch_rng_kept(device: torch.device):
+    """Whatever runs inside leaves the torch generators as it found them, so the trainer's stream is
+    the one a run without twins has (building a method reseeds them; evaluating may draw)."""
+    cpu = torch.get_rng_state()
+    cuda = torch.cuda.get_rng_state(device) if device.type == "cuda" else None
+    try:
+        yield
+    finally:
+        torch.set_rng_state(cpu)
+        if cuda is not None:
+            torch.cuda.set_rng_state(cuda, device)
 
 
 def prepare(cfg: RunConfig, proto: Protocol | None = None) -> PreparedRun:
@@ -206,9 +239,18 @@ def prepare(cfg: RunConfig, proto: Protocol | None = None) -> PreparedRun:
     method.place()  # what begin_sequence made (embeddings, codes) goes to the device
     timing["sequence_setup_seconds"] = time.perf_counter() - t0  # LLIT: language, grounding, sentence model
 
+    twins = []
+    for twin_cfg in twin_configs(cfg):
+        with _torch_rng_kept(device):
+            t0 = time.perf_counter()
+            twin = method_class(twin_cfg.method)(method_config(twin_cfg.method, cfg.extra), ctx)
+            twin.begin_sequence(datas)
+            twin.place()
+        twins.append((twin_cfg, twin, time.perf_counter() - t0))
+
     eval_tasks = list(dict.fromkeys(tasks))
     position_of = positions_of(tasks)
-    return PreparedRun(
+    prepared = PreparedRun(
         cfg=cfg,
         proto=proto,
         tasks=tasks,
@@ -222,6 +264,8 @@ def prepare(cfg: RunConfig, proto: Protocol | None = None) -> PreparedRun:
         manifest_hashes=_manifest_hashes(cfg, loader),
         timing=timing,
     )
+    prepared.twins = [replace(prepared, cfg=c, method=m, timing=timing | {"sequence_setup_seconds": setup}) for c, m, setup in twins]
+    return prepared
 
 
 def _manifest_hashes(cfg: RunConfig, loader: DatasetLoader) -> dict[str, str]:
@@ -245,6 +289,7 @@ def checkpoint_identity(run: PreparedRun) -> dict[str, Any]:
         "config": run.method.cfg.to_dict(),  # the resolved config: what the result records
         # a GPU run resumes on a GPU (CPU checkpoints, older ones included, carry no device entry)
         **({"device": run.method.device.type} if run.method.device.type != "cpu" else {}),
+        **({"twins": list(run.cfg.twins)} if run.cfg.twins else {}),
     }
 
 
@@ -288,6 +333,8 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
     at_step = {e.step: e for e in run.schedule}
     pool = EnvPool.for_episodes(_episodes(run, _largest(run)), per_task=max(SLOTS_PER_TASK, proto.eval_episodes), workers=cfg.eval_workers)
     routing = RoutingLog(progress.routing, run.position_of) if method.pool_size else None
+    twins = [(tw, Progress(**progress.twins.get(tw.cfg.method, {}))) for tw in run.twins]
+    twin_routing = [RoutingLog(tp.routing, run.position_of) if tw.method.pool_size else None for tw, tp in twins]
     done_steps = progress.task * delta + progress.step
     tb = run.run_dir / "tb" if wants_tensorboard(cfg.logger) else None
     log = RunLog(run.run_dir / "log.csv", run.eval_tasks, done_steps, tb)
@@ -295,7 +342,7 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
         total=n_tasks * delta,
         initial=done_steps,
         unit="step",
-        desc=f"{cfg.method} {cfg.sequence}",
+        desc=f"{'+'.join([cfg.method, *cfg.twins])} {cfg.sequence}",
         disable=not cfg.progress,
         file=sys.stderr,
     )
@@ -328,27 +375,15 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
                 progress.train_seconds += seg
                 progress.sps.append({"step": done_steps, "steps_per_s": round(seg_steps / seg, 2)})
                 plan = at_step[done_steps]
-                res = evaluate(
-                    pool,
-                    _episodes(run, plan),
-                    method.act,
-                    run.dims,
-                    run.norm,
-                    proto.context,
-                    proto.target_return,
-                    method.eval_shaping(),
-                    method.selected_keys if routing else None,
-                    method.pool_size,
-                )
-                success, returns, _ = res.per_task(len(run.eval_tasks))
-                progress.eval_seconds += res.seconds
-                progress.success.append([_entry(success[p]) for p in run.position_of])
-                progress.returns.append([_entry(returns[p]) for p in run.position_of])
-                progress.episodes.append(list(plan.episodes))
-                progress.steps.append(done_steps)
+                success = _evaluate_into(run, progress, pool, plan, done_steps, routing)
                 log.evaluation(done_steps, t, {k: float(success[k]) for k in range(len(run.eval_tasks)) if _entry(success[k]) is not None})
-                if routing is not None:
-                    routing.add(res, method.train_routing(), final=done_steps == n_tasks * delta)
+                for (tw, tp), tw_routing in zip(twins, twin_routing):
+                    with _torch_rng_kept(method.device):  # the twin's evaluation leaves the training stream alone
+                        tw.method.adopt(method)
+                        _evaluate_into(tw, tp, pool, plan, done_steps, tw_routing)
+                    # the training is the run's: its time and revisions are the twin's too
+                    tp.train_seconds, tp.sps, tp.revisions = progress.train_seconds, list(progress.sps), list(progress.revisions)
+                    tp.task_setup_seconds = progress.task_setup_seconds
                 cur = success[run.position_of[t]]
                 bar.set_postfix(loss=f"{float(loss):.3f}", sps=f"{seg_steps / seg:.1f}", cur=f"{cur:.2f}")
                 progress.task, progress.step = t, step + 1
@@ -356,6 +391,9 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
                     method.end_task(t, run.datas[t])
                     method.place()
                     progress.task, progress.step = t + 1, 0
+                for _, tp in twins:
+                    tp.task, tp.step = progress.task, progress.step
+                progress.twins = {tw.cfg.method: asdict(tp) for tw, tp in twins}
                 save_checkpoint(run, progress)
                 t_seg, seg_steps = time.perf_counter(), 0
     except KeyboardInterrupt:
@@ -365,6 +403,33 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
         pool.close()
         log.close()
     return progress
+
+
+def _evaluate_into(run: PreparedRun, progress: Progress, pool: EnvPool, plan: Evaluation, done_steps: int, routing) -> np.ndarray:
+    """Evaluate `run.method` on `plan`'s episodes and append the row to `progress`; (E,) success per
+    evaluation task."""
+    method, proto = run.method, run.proto
+    res = evaluate(
+        pool,
+        _episodes(run, plan),
+        method.act,
+        run.dims,
+        run.norm,
+        proto.context,
+        proto.target_return,
+        method.eval_shaping(),
+        method.selected_keys if routing else None,
+        method.pool_size,
+    )
+    success, returns, _ = res.per_task(len(run.eval_tasks))
+    progress.eval_seconds += res.seconds
+    progress.success.append([_entry(success[p]) for p in run.position_of])
+    progress.returns.append([_entry(returns[p]) for p in run.position_of])
+    progress.episodes.append(list(plan.episodes))
+    progress.steps.append(done_steps)
+    if routing is not None:
+        routing.add(res, method.train_routing(), final=done_steps == len(run.tasks) * proto.steps_per_task)
+    return success
 
 
 def _distinct_keys(method: Method):
@@ -392,7 +457,8 @@ def _episodes(run: PreparedRun, plan: Evaluation):
 
 
 # -- the result -----------------------------------------------------------------------------------
-def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Result:
+def make_result(run: PreparedRun, progress: Progress, wall_seconds: float, trained_by: str | None = None) -> Result:
+    """The result of `run` from its progress; `trained_by`: the method whose run trained the model a twin evaluated."""
     cfg, proto, method = run.cfg, run.proto, run.method
     cls = type(method)
     metrics = compute_metrics(progress.success, progress.steps, proto.steps_per_task, proto.threshold, proto.consecutive)
@@ -430,7 +496,7 @@ def make_result(run: PreparedRun, progress: Progress, wall_seconds: float) -> Re
         git_revision=git_revision(),
         hardware=hardware() | {"device": device_record(method.device)},
         command=command_line(),
-        run_config={k: v for k, v in asdict(cfg).items() if k != "progress"},
+        run_config={k: v for k, v in asdict(cfg).items() if k != "progress"} | ({"trained_by": trained_by} if trained_by else {}),
         code_revisions=progress.revisions if len(progress.revisions) > 1 else None,
     )
     return Result.from_json(result.to_json())  # JSON types throughout (tuples become lists), as the file holds
@@ -471,6 +537,10 @@ def run(cfg: RunConfig, proto: Protocol | None = None) -> Result | Stopped:
         return finished
     result = make_result(prepared, finished, time.perf_counter() - t_start)
     write_outputs(prepared, result)
+    for twin in prepared.twins:  # after the last task's end, as a run of the twin alone ends
+        twin.method.adopt(prepared.method)
+        twin_progress = Progress(**finished.twins[twin.cfg.method])
+        write_outputs(twin, make_result(twin, twin_progress, time.perf_counter() - t_start, trained_by=cfg.method))
     return result
 
 
