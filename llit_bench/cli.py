@@ -196,6 +196,7 @@ def _cmd_grid(args: argparse.Namespace) -> int:
         address=args.address,
         cpus_per_cell=args.cpus_per_cell,
         gpus_per_cell=args.gpus_per_cell,
+        twins=not args.no_twins,
     )
     for m in methods:  # every cell's method and --set checked before the first run, not after an hour
         check_config(RunConfig(**{**vars(base), "method": m, "protocol": args.protocol}))
@@ -468,6 +469,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="ray: the cluster to join (auto or HOST:PORT; default: a local Ray instance sized to this machine)")
     p.add_argument("--cpus-per-cell", type=int, default=1, help="ray: CPUs per cell; its torch threads are pinned to them (default 1)")
     p.add_argument("--gpus-per-cell", type=float, default=0.0, help="ray: GPUs per cell, e.g. 0.5 to put two cells on one GPU")
+    p.add_argument(
+        "--no-twins",
+        action="store_true",
+        help="train every cell, also a method that trains as another of the grid (default: one training, `run --twins`)",
+    )
     p.set_defaults(func=_cmd_grid)
 
     p = sub.add_parser("infer", help="task content and tips from the LLM (cached), and their grounding")

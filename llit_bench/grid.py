@@ -10,6 +10,11 @@ Two executors: `serial` (one cell after another in this process) and `ray` (ever
 holding `cpus_per_cell` CPUs and `gpus_per_cell` GPUs, on a local instance or a cluster at
 `address`). Both run the same `run_cell`, so a cell's result is the one `llit-bench run` writes
 with the same threads; only its timings differ.
+
+Twins (serial executor): a method of the grid that trains as another method of the grid (the
+registry's `trains_as`: l2m as l2m-infer, llit-descriptor and llit-descriptor-own as llit) is not
+trained again: its cell is that method's cell's twin (`llit-bench run --twins`), with the same
+result a cell of its own would write.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Any
 
 from .errors import Interrupted, LlitError
 from .leaderboard import pack, submission_problems
+from .methods import check_twins
 from .numerics import blas_record
 from .protocol import Result, RunConfig, Stopped, run
 from .provenance import atomic_write_text
@@ -55,7 +61,12 @@ class GridConfig:
     """ray: CPUs each cell holds; its torch and OpenMP threads are pinned to this many"""
     gpus_per_cell: float = 0.0
     """ray: GPUs each cell holds (a fraction shares one GPU)"""
+    twins: bool = True
+    """serial: evaluate each method that trains as another method of the grid as that method's twin
+    (one training for both, `twin_plan`); False, or under ray: every cell trains"""
     cells: list[tuple[str, int]] = field(init=False)
+    twin_of: dict[str, str] = field(init=False)
+    """twin method -> the method whose cells train for it"""
 
     def __post_init__(self):
         if not self.methods or not self.seeds:
@@ -67,11 +78,32 @@ class GridConfig:
         if self.executor == "serial" and (self.address or self.gpus_per_cell):
             raise LlitError("grid: --address and --gpus-per-cell are for --executor ray")
         self.cells = [(m, s) for m in self.methods for s in self.seeds]
+        extra = self.base.extra if self.base else {}
+        self.twin_of = twin_plan(self.methods, extra) if self.twins and self.executor == "serial" else {}
+
+
+def twin_plan(methods: list[str], extra: dict[str, Any] | None = None) -> dict[str, str]:
+    """Which methods of a grid are another's twins (`check_twins`, the registry's classes): twin -> trainer.
+    A trainer is never itself a twin; each twin goes to the first method that can train for it."""
+    plan: dict[str, str] = {}
+    for m in methods:
+        for trainer in methods:
+            if trainer == m or trainer in plan or m in plan.values():
+                continue
+            try:
+                check_twins(trainer, [m], extra)
+            except LlitError:
+                continue
+            plan[m] = trainer
+            break
+    return plan
 
 
 def cell_config(cfg: GridConfig, method: str, seed: int) -> RunConfig:
+    """The cell's run; a trainer's carries its twins of the grid (`twin_plan`)."""
     base = cfg.base or RunConfig(method=method, sequence=cfg.sequence)
-    return replace(base, method=method, sequence=cfg.sequence, protocol=cfg.protocol, seed=seed)
+    twins = [m for m in cfg.methods if cfg.twin_of.get(m) == method]
+    return replace(base, method=method, sequence=cfg.sequence, protocol=cfg.protocol, seed=seed, twins=twins)
 
 
 def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
@@ -79,16 +111,42 @@ def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
     error, result path (and, under Ray, the node that ran it)."""
     if cfg.executor == "ray":
         return _run_grid_ray(cfg, log)
-    rows = []
-    for i, (method, seed) in enumerate(cfg.cells, 1):
+    rows: list[dict[str, Any] | None] = [None] * len(cfg.cells)
+    index = {cell: i for i, cell in enumerate(cfg.cells)}
+    for i, (method, seed) in enumerate(cfg.cells):
+        if method in cfg.twin_of:  # its trainer's cell makes it
+            continue
         rc = cell_config(cfg, method, seed)
+        # a twin whose result exists is not evaluated again (its trainer runs without it, or is skipped)
+        rc = replace(rc, twins=[t for t in rc.twins if not (_twin_dir(rc, t) / "result.json").exists()])
         if not (rc.run_dir() / "result.json").exists():
-            log(f"[{i}/{len(cfg.cells)}] {method} seed {seed}: running")
-        row = run_cell(rc)
-        rows.append(row)
-        _log_row(log, i, len(cfg.cells), row)
-        _pack_if_done(cfg, rows, method, log)
-    return rows
+            log(f"[{i + 1}/{len(cfg.cells)}] {'+'.join([method, *rc.twins])} seed {seed}: running")
+        done = {i: run_cell(rc)}
+        for t in [m for m in cfg.methods if cfg.twin_of.get(m) == method]:
+            evaluated = t in rc.twins and done[i]["status"] != "skipped (finished)"
+            done[index[(t, seed)]] = _twin_row(cell_config(cfg, t, seed), done[i], evaluated)
+        for j, row in sorted(done.items()):
+            rows[j] = row
+            _log_row(log, j + 1, len(cfg.cells), row)
+            _pack_if_done(cfg, [r for r in rows if r is not None], row["method"], log)
+    return [r for r in rows if r is not None]
+
+
+def _twin_dir(rc: RunConfig, twin: str) -> Path:
+    return replace(rc, method=twin, twins=[]).run_dir()
+
+
+def _twin_row(rc: RunConfig, trainer_row: dict[str, Any], evaluated: bool) -> dict[str, Any]:
+    """A twin's row after its trainer's cell: the result the trainer wrote for it, or, where the trainer
+    did not evaluate it (its result existed, or the trainer had finished before), its own cell's."""
+    path = rc.run_dir() / "result.json"
+    if not evaluated:
+        return run_cell(rc)
+    row: dict[str, Any] = {"method": rc.method, "seed": rc.seed, "result": str(path)}
+    if not path.exists():  # the trainer failed or stopped: so did the twin
+        status = trainer_row["status"]
+        return row | {"status": status} | ({"error": f"{trainer_row['method']}: {trainer_row['error']}"} if "error" in trainer_row else {})
+    return row | {"status": f"done (twin of {trainer_row['method']})"} | Result.from_json(path.read_text()).metrics
 
 
 def run_cell(rc: RunConfig) -> dict[str, Any]:
