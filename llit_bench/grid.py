@@ -30,6 +30,7 @@ from .leaderboard import pack, submission_problems
 from .methods import check_twins
 from .numerics import blas_record
 from .protocol import Result, RunConfig, Stopped, run
+from .protocol.run import twin_configs
 from .provenance import atomic_write_text
 
 
@@ -118,7 +119,7 @@ def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
             continue
         rc = cell_config(cfg, method, seed)
         # a twin whose result exists is not evaluated again (its trainer runs without it, or is skipped)
-        rc = replace(rc, twins=[t for t in rc.twins if not (_twin_dir(rc, t) / "result.json").exists()])
+        rc = replace(rc, twins=[c.method for c in twin_configs(rc) if not (c.run_dir() / "result.json").exists()])
         if not (rc.run_dir() / "result.json").exists():
             log(f"[{i + 1}/{len(cfg.cells)}] {'+'.join([method, *rc.twins])} seed {seed}: running")
         done = {i: run_cell(rc)}
@@ -130,10 +131,6 @@ def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
             _log_row(log, j + 1, len(cfg.cells), row)
             _pack_if_done(cfg, [r for r in rows if r is not None], row["method"], log)
     return [r for r in rows if r is not None]
-
-
-def _twin_dir(rc: RunConfig, twin: str) -> Path:
-    return replace(rc, method=twin, twins=[]).run_dir()
 
 
 def _twin_row(rc: RunConfig, trainer_row: dict[str, Any], evaluated: bool) -> dict[str, Any]:

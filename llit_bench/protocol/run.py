@@ -146,7 +146,8 @@ class Progress:
     routing: dict[str, Any] = field(default_factory=dict)
     """pool methods: what the evaluation rollouts selected (`RoutingLog`)"""
     twins: dict[str, dict[str, Any]] = field(default_factory=dict)
-    """each twin's own progress (a Progress as a dict): its evaluations, the run's training"""
+    """each twin's evaluations (a Progress as a dict, of which only the evaluation fields are used:
+    its training is the run's, `twin_progress`)"""
 
 
 def check_config(cfg: RunConfig) -> MethodConfig:
@@ -381,9 +382,6 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
                     with _torch_rng_kept(method.device):  # the twin's evaluation leaves the training stream alone
                         tw.method.adopt(method)
                         _evaluate_into(tw, tp, pool, plan, done_steps, tw_routing)
-                    # the training is the run's: its time and revisions are the twin's too
-                    tp.train_seconds, tp.sps, tp.revisions = progress.train_seconds, list(progress.sps), list(progress.revisions)
-                    tp.task_setup_seconds = progress.task_setup_seconds
                 cur = success[run.position_of[t]]
                 bar.set_postfix(loss=f"{float(loss):.3f}", sps=f"{seg_steps / seg:.1f}", cur=f"{cur:.2f}")
                 progress.task, progress.step = t, step + 1
@@ -391,8 +389,6 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
                     method.end_task(t, run.datas[t])
                     method.place()
                     progress.task, progress.step = t + 1, 0
-                for _, tp in twins:
-                    tp.task, tp.step = progress.task, progress.step
                 progress.twins = {tw.cfg.method: asdict(tp) for tw, tp in twins}
                 save_checkpoint(run, progress)
                 t_seg, seg_steps = time.perf_counter(), 0
@@ -539,9 +535,25 @@ def run(cfg: RunConfig, proto: Protocol | None = None) -> Result | Stopped:
     write_outputs(prepared, result)
     for twin in prepared.twins:  # after the last task's end, as a run of the twin alone ends
         twin.method.adopt(prepared.method)
-        twin_progress = Progress(**finished.twins[twin.cfg.method])
-        write_outputs(twin, make_result(twin, twin_progress, time.perf_counter() - t_start, trained_by=cfg.method))
+        write_outputs(
+            twin, make_result(twin, twin_progress(finished, twin.cfg.method), time.perf_counter() - t_start, trained_by=cfg.method)
+        )
     return result
+
+
+def twin_progress(progress: Progress, twin: str) -> Progress:
+    """A twin's whole progress: the run's training (position, times, speeds, revisions) and its own evaluations."""
+    own = Progress(**progress.twins[twin])
+    return replace(
+        progress,
+        success=own.success,
+        returns=own.returns,
+        steps=own.steps,
+        episodes=own.episodes,
+        eval_seconds=own.eval_seconds,
+        routing=own.routing,
+        twins={},
+    )
 
 
 def summary_table(result: Result) -> str:
