@@ -10,6 +10,8 @@ from pathlib import Path
 from .errors import Interrupted, LlitError
 
 DEVICE_CHOICES = "auto|cpu|cuda|cuda:N"  # as `device.DEVICE_CHOICES` (not imported: `--help` stays free of torch)
+# as `protocol.spec.protocol_ids()`, read from the folder for the same reason
+PROTOCOL_HELP = ", ".join(sorted(p.stem for p in (Path(__file__).parent / "protocol" / "files").glob("*.json"))) + " (default lite)"
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -423,7 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="train a method through a sequence under a protocol; writes a result file")
     p.add_argument("--method", required=True, help="see `llit-bench methods`")
     p.add_argument("--sequence", required=True)
-    p.add_argument("--protocol", default="lite", help="smoke, lite, standard or full (default lite)")
+    p.add_argument("--protocol", default="lite", help=PROTOCOL_HELP)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs", help="results root (default ./runs)")
     p.add_argument("--root", help="Minari datasets root")
@@ -454,7 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", required=True, help="comma-separated, e.g. finetune,l2m,llit")
     p.add_argument("--seeds", default="0,1,2", help="comma-separated (default 0,1,2)")
     p.add_argument("--sequence", required=True)
-    p.add_argument("--protocol", default="lite")
+    p.add_argument("--protocol", default="lite", help=PROTOCOL_HELP)
     p.add_argument("--out", default="runs", help="results root (default ./runs)")
     p.add_argument("--root", help="Minari datasets root")
     p.add_argument("--manifest-dir", default="datasets")
