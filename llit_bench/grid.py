@@ -11,10 +11,11 @@ holding `cpus_per_cell` CPUs and `gpus_per_cell` GPUs, on a local instance or a 
 `address`). Both run the same `run_cell`, so a cell's result is the one `llit-bench run` writes
 with the same threads; only its timings differ.
 
-Twins (serial executor): a method of the grid that trains as another method of the grid (the
+Twins (both executors): a method of the grid that trains as another method of the grid (the
 registry's `trains_as`: l2m as l2m-infer, llit-descriptor and llit-descriptor-own as llit) is not
 trained again: its cell is that method's cell's twin (`llit-bench run --twins`), with the same
-result a cell of its own would write.
+result a cell of its own would write. A twin whose trainer finished before it joined the grid
+trains alone.
 """
 
 from __future__ import annotations
@@ -63,8 +64,8 @@ class GridConfig:
     gpus_per_cell: float = 0.0
     """ray: GPUs each cell holds (a fraction shares one GPU)"""
     twins: bool = True
-    """serial: evaluate each method that trains as another method of the grid as that method's twin
-    (one training for both, `twin_plan`); False, or under ray: every cell trains"""
+    """evaluate each method that trains as another method of the grid as that method's twin (one
+    training for both, `twin_plan`); False: every cell trains"""
     cells: list[tuple[str, int]] = field(init=False)
     twin_of: dict[str, str] = field(init=False)
     """twin method -> the method whose cells train for it"""
@@ -80,7 +81,7 @@ class GridConfig:
             raise LlitError("grid: --address and --gpus-per-cell are for --executor ray")
         self.cells = [(m, s) for m in self.methods for s in self.seeds]
         extra = self.base.extra if self.base else {}
-        self.twin_of = twin_plan(self.methods, extra) if self.twins and self.executor == "serial" else {}
+        self.twin_of = twin_plan(self.methods, extra) if self.twins else {}
 
 
 def twin_plan(methods: list[str], extra: dict[str, Any] | None = None) -> dict[str, str]:
@@ -117,9 +118,7 @@ def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
     for i, (method, seed) in enumerate(cfg.cells):
         if method in cfg.twin_of:  # its trainer's cell makes it
             continue
-        rc = cell_config(cfg, method, seed)
-        # a twin whose result exists is not evaluated again (its trainer runs without it, or is skipped)
-        rc = replace(rc, twins=[c.method for c in twin_configs(rc) if not (c.run_dir() / "result.json").exists()])
+        rc = _trainer_config(cfg, method, seed)
         if not (rc.run_dir() / "result.json").exists():
             log(f"[{i + 1}/{len(cfg.cells)}] {'+'.join([method, *rc.twins])} seed {seed}: running")
         done = {i: run_cell(rc)}
@@ -131,6 +130,13 @@ def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
             _log_row(log, j + 1, len(cfg.cells), row)
             _pack_if_done(cfg, [r for r in rows if r is not None], row["method"], log)
     return [r for r in rows if r is not None]
+
+
+def _trainer_config(cfg: GridConfig, method: str, seed: int) -> RunConfig:
+    """A cell that trains: its twins of the grid but those whose result exists (not evaluated again:
+    the trainer runs without them, or is skipped)."""
+    rc = cell_config(cfg, method, seed)
+    return replace(rc, twins=[c.method for c in twin_configs(rc) if not (c.run_dir() / "result.json").exists()])
 
 
 def _twin_row(rc: RunConfig, trainer_row: dict[str, Any], evaluated: bool) -> dict[str, Any]:
@@ -216,9 +222,9 @@ def _ray_cell(rc: RunConfig, threads: int, argv: list[str], blas: str | None = N
     sys.argv = list(argv)  # the result records the grid command, as a serial grid's cell does
     row = run_cell(rc)
     row["node"] = ray.get_runtime_context().get_node_id()
-    path = Path(row["result"])
-    if path.exists():  # for a driver without the shared folder: the result travels back with the row
-        row["result_json"] = path.read_text()
+    # for a driver without the shared folder: the results, the twins' too, travel back with the row
+    paths = [Path(row["result"])] + [c.run_dir() / "result.json" for c in twin_configs(rc)]
+    row["result_json"] = {str(p): p.read_text() for p in paths if p.exists()}
     return row
 
 
@@ -244,33 +250,48 @@ def _run_grid_ray(cfg: GridConfig, log) -> list[dict[str, Any]]:
     # runtime_env, which needs ray[default]
     task = ray.remote(_ray_cell).options(num_cpus=cfg.cpus_per_cell, num_gpus=cfg.gpus_per_cell, max_retries=0)
     rows: list[dict[str, Any] | None] = [None] * len(cfg.cells)
-    pending: dict[Any, int] = {}
+    index = {cell: i for i, cell in enumerate(cfg.cells)}
+    pending: dict[Any, tuple[int, RunConfig]] = {}
+
+    def finished(i: int, row: dict[str, Any]) -> None:
+        rows[i] = row
+        _log_row(log, i + 1, len(cfg.cells), row)
+        _pack_if_done(cfg, [r for r in rows if r is not None], row["method"], log)
+
     try:
         for i, (method, seed) in enumerate(cfg.cells):
-            rc = replace(cell_config(cfg, method, seed), progress=False)
-            if (rc.run_dir() / "result.json").exists():
-                rows[i] = run_cell(rc)
-                _log_row(log, i + 1, len(cfg.cells), rows[i])
+            if method in cfg.twin_of:  # its trainer's cell makes it, or sends it off alone below
+                continue
+            rc = replace(_trainer_config(cfg, method, seed), progress=False)
+            done = (rc.run_dir() / "result.json").exists()
+            if done:
+                finished(i, run_cell(rc))
             else:
-                pending[task.remote(rc, threads, sys.argv, blas)] = i
+                pending[task.remote(rc, threads, sys.argv, blas)] = (i, rc)
+            for t in [m for m in cfg.methods if cfg.twin_of.get(m) == method]:
+                trc = replace(cell_config(cfg, t, seed), progress=False)
+                if (trc.run_dir() / "result.json").exists():
+                    finished(index[(t, seed)], run_cell(trc))
+                elif done:  # its trainer finished before it joined: it trains alone
+                    pending[task.remote(trc, threads, sys.argv, blas)] = (index[(t, seed)], trc)
         if pending:
             log(f"grid: {len(pending)} cells on Ray ({ray.cluster_resources().get('CPU', 0):g} CPUs, {cfg.cpus_per_cell} per cell)")
         while pending:
             (ref,), _ = ray.wait(list(pending), num_returns=1)
-            i = pending.pop(ref)
+            i, rc = pending.pop(ref)
             method, seed = cfg.cells[i]
             try:
                 row = ray.get(ref)
             except ray.exceptions.RayError as e:  # the worker died, or raised something that is not an LlitError
-                path = cell_config(cfg, method, seed).run_dir() / "result.json"
+                path = rc.run_dir() / "result.json"
                 row = {"method": method, "seed": seed, "result": str(path), "status": "failed", "error": str(e).splitlines()[0]}
-            text = row.pop("result_json", None)
-            if text is not None and not Path(row["result"]).exists():
-                Path(row["result"]).parent.mkdir(parents=True, exist_ok=True)
-                atomic_write_text(Path(row["result"]), text)
-            rows[i] = row
-            _log_row(log, i + 1, len(cfg.cells), row)
-            _pack_if_done(cfg, [r for r in rows if r is not None], method, log)
+            for name, text in row.pop("result_json", {}).items():
+                if not Path(name).exists():
+                    Path(name).parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write_text(Path(name), text)
+            finished(i, row)
+            for t in rc.twins:  # evaluated on this cell's training
+                finished(index[(t, seed)], _twin_row(cell_config(cfg, t, seed), row, evaluated=True))
     except KeyboardInterrupt:
         for ref in pending:
             ray.cancel(ref, force=True)

@@ -10,7 +10,6 @@ import pytest
 
 from llit_bench.errors import LlitError
 from llit_bench.grid import GridConfig, cell_config, run_grid
-from llit_bench.protocol import run
 
 pytestmark = pytest.mark.xdist_group("grid")  # with test_leaderboard: one worker builds the smoke grid
 
@@ -38,27 +37,34 @@ def test_ray_grid_on_a_two_node_cluster_gives_the_serial_results(grid, tmp_path)
 
     serial_cfg, serial_rows, _ = grid
     threads = json.loads(Path(serial_rows[0]["result"]).read_text())["hardware"]["torch_threads"]
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": threads})  # a head node and a worker
-    cluster.add_node(num_cpus=threads)  # node: two raylets on the loopback address
+    # no dashboard: the grid does not use it, and it is most of the cluster's start-up on 2 cores
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": threads, "include_dashboard": False})
+    cluster.add_node(num_cpus=threads)  # a head node and a worker: two raylets on the loopback address
     cluster.wait_for_nodes()
     try:
         ray.init(address=cluster.address, log_to_driver=False)  # the grid joins this session and leaves it open
         assert [n["Alive"] for n in ray.nodes()] == [True, True]
         base = replace(serial_cfg.base, out=str(tmp_path / "ray"))
-        cfg = GridConfig(["finetune"], [0, 1, 2, 3], "smoke", "smoke", base, executor="ray", address=cluster.address, cpus_per_cell=threads)
+        # two cells that train, on two one-CPU nodes: they run at once, one per node; l2m is l2m-infer's twin
+        methods = ["finetune", "l2m-infer", "l2m"]
+        cfg = GridConfig(methods, [0], "smoke", "smoke", base, executor="ray", address=cluster.address, cpus_per_cell=threads)
         log: list[str] = []
         rows = run_grid(cfg, log=log.append)
         assert ray.is_initialized()  # a grid that did not start Ray does not stop it
     finally:
         ray.shutdown()
         cluster.shutdown()
-    assert [(r["seed"], r["status"]) for r in rows] == [(s, "done") for s in range(4)]
-    assert len({r["node"] for r in rows}) == 2, log  # one cell per node at a time: both nodes ran cells
-    for r, s in zip(rows[:3], serial_rows):  # the serial grid's cells, the same bytes but for timings and folder
-        assert _comparable(r["result"]) == _comparable(s["result"])
-    alone = run(replace(cell_config(serial_cfg, "finetune", 3), out=str(tmp_path / "alone")))  # llit-bench run's cell
-    assert _comparable(rows[3]["result"]) == _comparable(tmp_path / "alone" / "smoke" / "smoke" / "finetune" / "seed3" / "result.json")
-    assert alone.metrics == {k: rows[3][k] for k in alone.metrics}
+    assert [(r["method"], r["status"]) for r in rows] == [("finetune", "done"), ("l2m-infer", "done"), ("l2m", "done (twin of l2m-infer)")]
+    assert len({r["node"] for r in rows[:2]}) == 2, log  # both nodes ran a cell
+    # the serial grid's cell, the same bytes but for timings and folder (and the serial grid's cells are
+    # `llit-bench run`'s: test_leaderboard's verify reruns each alone and gets them exactly)
+    assert _comparable(rows[0]["result"]) == _comparable(serial_rows[0]["result"])
+    assert [rows[0][k] for k in ("P", "F", "G")] == [serial_rows[0][k] for k in ("P", "F", "G")]
+    # the twin was evaluated on its trainer's training (that a twin equals its run alone: test_protocol)
+    twin, trainer = (json.loads(Path(r["result"]).read_text()) for r in rows[2:0:-1])
+    assert twin["run_config"]["trained_by"] == "l2m-infer" and trainer["run_config"]["twins"] == ["l2m"]
+    assert twin["timing"]["train_seconds"] == trainer["timing"]["train_seconds"] and twin["method"]["name"] == "l2m"
+    assert [rows[2][k] for k in ("P", "F", "G")] == [twin["metrics"][k] for k in ("P", "F", "G")]
 
 
 def test_a_ray_node_with_other_blas_kernels_is_refused(grid):
