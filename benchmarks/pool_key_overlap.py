@@ -3,9 +3,11 @@
     python benchmarks/pool_key_overlap.py [RESULT.json ...]
 
 A pool method's result records, per task, the share of its training batches that selected each
-key (`method.diagnostics.routing.training`, T × M, rows summing to 1). For each task t this
-reports the share of t's training batches on keys that an earlier task had selected in more than
-`threshold` of its own batches, at thresholds 0, 0.1 % and 1 %. Where every share is 0 the pool
+key (`method.diagnostics.routing.training`, T × M, rows summing to 1, recorded to 4 decimals). For
+each task t this reports the share of t's training batches on keys that an earlier task had
+selected in at least `threshold` of its own batches: 0.01 % (any selection the record keeps), 0.1 %
+and `SHARED` (1 %, the routing report's ownership rule, `protocol.routing.first_trained`). Where
+every share is 0 the pool
 kept the tasks' keys apart while training: no later task updated an earlier task's adapters, so
 what the method forgets is decided only at evaluation, by which keys an episode is routed to (the
 result's `routing.final_hijacks`), and the query's language can change only which free keys a
@@ -21,16 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
+from llit_bench.methods.l2m import SHARED
 from llit_bench.provenance import atomic_write_text, git_revision
 
 REPO = Path(__file__).resolve().parent.parent
 OUT = Path(__file__).parent / "results" / "pool_key_overlap.json"
-THRESHOLDS = (0.0, 0.001, 0.01)
+THRESHOLDS = (0.0001, 0.001, SHARED)
 
 
 def overlap(training: np.ndarray, threshold: float) -> list[float]:
-    """Per task: the share of its training batches on keys an earlier task used in more than `threshold` of its batches."""
-    used = training > threshold  # (T, M)
+    """Per task: the share of its training batches on keys an earlier task used in at least `threshold` of its batches."""
+    used = training >= threshold  # (T, M)
     return [float(training[t][used[:t].any(0)].sum()) if t else 0.0 for t in range(len(training))]
 
 
@@ -44,7 +47,7 @@ def report(path: Path) -> dict | None:
         "result": str(path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path),
         "method": doc["method"]["name"],
         "seed": doc["run_config"]["seed"],
-        "keys_per_task": [int(k) for k in (training >= 0.01).sum(1)],
+        "keys_per_task": [int(k) for k in (training >= SHARED).sum(1)],
         "overlap": {f"{t:g}": [round(x, 4) for x in overlap(training, t)] for t in THRESHOLDS},
         # older results' reports lack a field: None, not 0
         "final_episodes": _total(routing.get("final_hijacks"), "episodes"),
@@ -67,7 +70,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = [r for r in map(report, paths) if r is not None]
     for r in rows:
         worst = {t: max(v) for t, v in r["overlap"].items()}
-        print(f"{Path(r['result']).name:<34}{r['method']:<20} largest share on earlier keys (>0, >0.1 %, >1 %): {list(worst.values())}")
+        print(f"{Path(r['result']).name:<34}{r['method']:<20} largest share on earlier keys (>=0.01 %, 0.1 %, 1 %): {list(worst.values())}")
     doc = {"what": __doc__.splitlines()[0], "git_revision": git_revision(), "thresholds": list(THRESHOLDS), "runs": rows}
     atomic_write_text(OUT, json.dumps(doc, indent=1) + "\n")
     print(f"wrote {OUT}")

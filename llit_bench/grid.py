@@ -101,10 +101,15 @@ def twin_plan(methods: list[str], extra: dict[str, Any] | None = None) -> dict[s
     return plan
 
 
+def twins_in_grid(cfg: GridConfig, method: str) -> list[str]:
+    """The methods of the grid that `method`'s cells train for (`twin_plan`), in grid order."""
+    return [m for m in cfg.methods if cfg.twin_of.get(m) == method]
+
+
 def cell_config(cfg: GridConfig, method: str, seed: int) -> RunConfig:
     """The cell's run; a trainer's carries its twins of the grid (`twin_plan`)."""
     base = cfg.base or RunConfig(method=method, sequence=cfg.sequence)
-    twins = [m for m in cfg.methods if cfg.twin_of.get(m) == method]
+    twins = twins_in_grid(cfg, method)
     return replace(base, method=method, sequence=cfg.sequence, protocol=cfg.protocol, seed=seed, twins=twins)
 
 
@@ -122,7 +127,7 @@ def run_grid(cfg: GridConfig, log=print) -> list[dict[str, Any]]:
         if not (rc.run_dir() / "result.json").exists():
             log(f"[{i + 1}/{len(cfg.cells)}] {'+'.join([method, *rc.twins])} seed {seed}: running")
         done = {i: run_cell(rc)}
-        for t in [m for m in cfg.methods if cfg.twin_of.get(m) == method]:
+        for t in twins_in_grid(cfg, method):
             evaluated = t in rc.twins and done[i]["status"] != "skipped (finished)"
             done[index[(t, seed)]] = _twin_row(cell_config(cfg, t, seed), done[i], evaluated)
         for j, row in sorted(done.items()):
@@ -268,7 +273,7 @@ def _run_grid_ray(cfg: GridConfig, log) -> list[dict[str, Any]]:
                 finished(i, run_cell(rc))
             else:
                 pending[task.remote(rc, threads, sys.argv, blas)] = (i, rc)
-            for t in [m for m in cfg.methods if cfg.twin_of.get(m) == method]:
+            for t in twins_in_grid(cfg, method):
                 trc = replace(cell_config(cfg, t, seed), progress=False)
                 if (trc.run_dir() / "result.json").exists():
                     finished(index[(t, seed)], run_cell(trc))

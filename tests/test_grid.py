@@ -61,7 +61,7 @@ def test_ray_grid_on_a_two_node_cluster_gives_the_serial_results(grid, tmp_path)
     assert _comparable(rows[0]["result"]) == _comparable(serial_rows[0]["result"])
     assert [rows[0][k] for k in ("P", "F", "G")] == [serial_rows[0][k] for k in ("P", "F", "G")]
     # the twin was evaluated on its trainer's training (that a twin equals its run alone: test_protocol)
-    twin, trainer = (json.loads(Path(r["result"]).read_text()) for r in rows[2:0:-1])
+    trainer, twin = (json.loads(Path(r["result"]).read_text()) for r in rows[1:])
     assert twin["run_config"]["trained_by"] == "l2m-infer" and trainer["run_config"]["twins"] == ["l2m"]
     assert twin["timing"]["train_seconds"] == trainer["timing"]["train_seconds"] and twin["method"]["name"] == "l2m"
     assert [rows[2][k] for k in ("P", "F", "G")] == [twin["metrics"][k] for k in ("P", "F", "G")]
