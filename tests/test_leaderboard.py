@@ -118,7 +118,8 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     sub, manifests, root = submission
     good = _write(tmp_path, sub)
     records = tmp_path / "records"
-    rec = verify(good, root=str(root), manifest_dir=str(manifests), records=records, exact=True)
+    keep = tmp_path / "rerun"  # kept: the forgery below is judged on the rerun of its seed made here
+    rec = verify(good, root=str(root), manifest_dir=str(manifests), keep=str(keep), records=records, exact=True)
     assert rec["passed"] and rec["exact"] and [s["seed"] for s in rec["seeds"]] == [0, 1, 2]  # every seed by default
     assert all(s["same_dataset_bytes"] for s in rec["seeds"])  # the reruns read the very datasets the runs did
     assert all(s["max_abs_diff"] == 0.0 and s["first_difference"] is None and s["dP"] == 0.0 for s in rec["seeds"])
@@ -145,7 +146,7 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     r["success_matrix"]["success"][-1] = [1.0 - x for x in r["success_matrix"]["success"][-1]]
     r["metrics"] = compute_metrics(r["success_matrix"]["success"], r["success_matrix"]["steps"], r["protocol"]["spec"]["steps_per_task"])
     assert submission_problems(bad, manifests) == []  # consistent numbers: only a rerun can tell
-    keep = tmp_path / "rerun"
+    # the same configuration as seed 1's rerun above: verify resumes that finished rerun, not a new one
     rec = verify(_write(tmp_path, bad, "bad.json"), [1], str(root), str(manifests), keep=str(keep), records=records, exact=True)
     (s1,) = rec["seeds"]
     assert not rec["passed"] and s1["max_abs_diff"] == 1.0 and not (records / f"{run_sha256(r)}.json").exists()

@@ -12,7 +12,7 @@ from llit_bench.protocol import Result, RunConfig, Stopped, check_config, comput
 from llit_bench.protocol.routing import hijack_table
 from llit_bench.provenance import NUMERIC_CPU_FLAGS
 
-from .conftest import run_cli
+from .conftest import LIGHT, run_cli
 
 
 def _cfg(smoke_datasets, tmp_path, method, **kw):
@@ -40,12 +40,13 @@ VARIANTS = {"cotasp-d-frozen", "cotasp-alpha-frozen", "cotasp-both-frozen", "cot
 
 @pytest.mark.parametrize("method", sorted(set(METHODS) - VARIANTS))
 def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets, tmp_path):
-    result = run(_cfg(smoke_datasets, tmp_path, method, extra=FAST if method.startswith("llit") else {}))
+    result = run(_cfg(smoke_datasets, tmp_path, method, extra=FAST if method.startswith("llit") else {}), LIGHT)
     assert isinstance(result, Result)
     sm = result.success_matrix
     assert sm.steps == [20, 40, 60, 80] and np.asarray(sm.success).shape == (4, 2)
     assert {k: result.metrics[k] for k in "PFG"} == compute_metrics(sm.success, sm.steps, 40)  # numbers follow from the matrix
-    assert sm.episodes == [[2, 2]] * 4  # smoke keeps the old schedule: every task, 2 episodes, every evaluation
+    assert sm.episodes == [[1, 1]] * 4  # smoke's old schedule: every task, every evaluation (LIGHT: 1 episode)
+    assert result.protocol.spec == json.loads(json.dumps(LIGHT.to_dict()))  # the protocol it ran, not the file's
     assert all(d["in_manifest"] for d in result.datasets) and len(result.datasets[0]["sha256"]) == 64
     assert result.method.task_aware == (method in ("packnet", "multitask", "hat")) and result.method.joint == (method == "multitask")
     assert result.timing["train_steps_per_s"] and result.package_versions["torch"].startswith("2.13")
@@ -73,8 +74,8 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
         rt = result.method.diagnostics["routing"]  # what the closed-loop rollouts selected
         assert np.asarray(rt["training"]).shape == (2, rt["keys"]) and np.allclose(np.asarray(rt["training"]).sum(1), 1.0, atol=2e-3)
         assert np.allclose(np.asarray(rt["evaluation"]).sum(1), 1.0, atol=2e-3) and len(rt["hijacked"]) == 4
-        assert rt["first_trained"].count(None) < rt["keys"] and [len(k) for k in rt["final_main_keys"]] == [2, 2]
-        assert [h["episodes"] for h in rt["final_hijacks"]] == [2, 2] and (run_dir / "routing.png").stat().st_size > 1000
+        assert rt["first_trained"].count(None) < rt["keys"] and [len(k) for k in rt["final_main_keys"]] == [1, 1]
+        assert [h["episodes"] for h in rt["final_hijacks"]] == [1, 1] and (run_dir / "routing.png").stat().st_size > 1000
         assert rt["hijacked"][1][1] is not None and rt["hijacked"][0][0] == 0.0  # task 0 trained alone: no later key yet
         table = hijack_table(result).splitlines()
         assert len(table) == 3 and table[1].startswith("faucet-close-v3") and table[2].split()[2:6] != ["0", "0", "0", "0"]
@@ -94,10 +95,10 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
 
 def test_resume_matches_uninterrupted(smoke_datasets, tmp_path):
     # a rerun of the same seed giving the same matrix is what `leaderboard verify` checks (test_leaderboard)
-    a = run(_cfg(smoke_datasets, tmp_path / "a", "ewc"))
-    stopped = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", max_steps=60))  # killed after task 0 and half of task 1
+    a = run(_cfg(smoke_datasets, tmp_path / "a", "ewc"), LIGHT)
+    stopped = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", max_steps=60), LIGHT)  # killed after task 0 and half of task 1
     assert isinstance(stopped, Stopped) and stopped.stopped_at == 60
-    resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", device="cpu"))  # `a` ran with auto: the same device here
+    resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", device="cpu"), LIGHT)  # `a` ran with auto: the same device here
     assert resumed.success_matrix == a.success_matrix and resumed.returns_matrix == a.returns_matrix
     assert resumed.hardware["device"] == a.hardware["device"] and resumed.hardware["device"]["type"] == "cpu"
     assert resumed.code_revisions is None  # resumed on the code that started it: one revision, `git_revision`
@@ -153,17 +154,18 @@ def _same_run(twin: Result, alone: Result) -> None:
     }
 
 
-@pytest.mark.parametrize("trainer, twins", [("l2m-infer", ["l2m"]), ("llit", ["llit-descriptor", "llit-descriptor-own"])])
+# l2m-infer's twin l2m against l2m alone: test_grid_twins (the grid's late twin), on the same rule
+@pytest.mark.parametrize("trainer, twins", [("llit", ["llit-descriptor", "llit-descriptor-own"])])
 def test_twins_share_the_training_and_equal_runs_alone(trainer, twins, smoke_datasets, tmp_path):
     """One training, evaluated as each twin, equals each twin's run alone; the run is interrupted inside
     task 1 and resumed, so the ARM, the shaped returns, the pool's counts and each twin's evaluations
     so far must all come back from the checkpoint for the results to be equal."""
     extra = FAST if trainer == "llit" else {}
-    assert isinstance(run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins, max_steps=60)), Stopped)
+    assert isinstance(run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins, max_steps=60), LIGHT), Stopped)
     with pytest.raises(LlitError, match="belongs to a different run configuration"):  # the twins are part of the run
-        run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra))
-    trained = run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins))
-    alone = run(_cfg(smoke_datasets, tmp_path / "a", twins[0], extra=extra))
+        run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra), LIGHT)
+    trained = run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins), LIGHT)
+    alone = run(_cfg(smoke_datasets, tmp_path / "a", twins[0], extra=extra), LIGHT)
     runs = tmp_path / "t" / "runs" / "smoke" / "smoke"
     results = {m: Result.from_json((runs / m / "seed0" / "result.json").read_text()) for m in twins}
     _same_run(results[twins[0]], alone)
@@ -278,7 +280,7 @@ def test_mixed_cross_domain_sequence_runs_end_to_end(tmp_path, minari_root):
         manifest_dir=str(tmp_path / "man"),
         progress=False,
     )
-    result = run(cfg)
+    result = run(cfg, LIGHT)
     assert np.asarray(result.success_matrix.success).shape == (6, 3)
     assert result.method.config["model"]["state_dim"] == max(len(get_task(t).obs_descriptions["space"]) for t in tasks)
     assert {get_task(t).domain for t in tasks} >= {"metaworld", "classic"}
