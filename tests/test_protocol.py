@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from llit_bench.errors import LlitError
+from llit_bench.leaderboard.validate import result_problems
 from llit_bench.methods import METHODS
 from llit_bench.protocol import Result, RunConfig, Stopped, check_config, compute_metrics, run
 from llit_bench.protocol.routing import hijack_table
@@ -47,6 +48,9 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
     assert {k: result.metrics[k] for k in "PFG"} == compute_metrics(sm.success, sm.steps, 40)  # numbers follow from the matrix
     assert sm.episodes == [[1, 1]] * 4  # smoke's old schedule: every task, every evaluation (LIGHT: 1 episode)
     assert result.protocol.spec == json.loads(json.dumps(LIGHT.to_dict()))  # the protocol it ran, not the file's
+    if method == "finetune":  # and so it is no smoke result: validation reads the protocol file
+        problems = result_problems(json.loads(result.to_json()), smoke_datasets[1].parent)
+        assert problems[0] == "protocol.spec.eval_episodes: 1, but protocol smoke v1 says 2" and "episode counts" in problems[-1]
     assert all(d["in_manifest"] for d in result.datasets) and len(result.datasets[0]["sha256"]) == 64
     assert result.method.task_aware == (method in ("packnet", "multitask", "hat")) and result.method.joint == (method == "multitask")
     assert result.timing["train_steps_per_s"] and result.package_versions["torch"].startswith("2.13")
