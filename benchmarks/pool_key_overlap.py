@@ -7,8 +7,7 @@ key (`method.diagnostics.routing.training`, T × M, rows summing to 1, recorded 
 each task t this reports the share of t's training batches on keys that an earlier task had
 selected in at least `threshold` of its own batches: 0.01 % (any selection the record keeps), 0.1 %
 and `SHARED` (1 %, the routing report's ownership rule, `protocol.routing.first_trained`). Where
-every share is 0 the pool
-kept the tasks' keys apart while training: no later task updated an earlier task's adapters, so
+every share is 0 the pool kept the tasks' keys apart while training: no later task updated an earlier task's adapters, so
 what the method forgets is decided only at evaluation, by which keys an episode is routed to (the
 result's `routing.final_hijacks`), and the query's language can change only which free keys a
 task takes. Default: every result of the cw10 lite v4 preview with a pool. Writes

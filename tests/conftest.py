@@ -26,7 +26,7 @@ import torch  # noqa: E402
 torch.set_num_threads(1)
 
 from llit_bench.grid import GridConfig, run_grid  # noqa: E402
-from llit_bench.protocol import RunConfig  # noqa: E402
+from llit_bench.protocol import Result, RunConfig  # noqa: E402
 from llit_bench.protocol.spec import load_protocol  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -37,6 +37,15 @@ REPO = Path(__file__).resolve().parent.parent
 # protocol's schedule of steps is smoke's. Its results record this protocol and do not validate as
 # smoke results; the grid, verify and the leaderboard tests run smoke itself.
 LIGHT = dataclasses.replace(load_protocol("smoke"), eval_episodes=1, horizon=100, batch_size=8)
+
+
+def assert_same_run(twin: Result, alone: Result) -> None:
+    """A twin's result is the result of its method run alone, but for where it was trained."""
+    assert twin.success_matrix == alone.success_matrix and twin.returns_matrix == alone.returns_matrix
+    assert twin.metrics == alone.metrics and twin.method == alone.method  # config, setting, diagnostics (routing too)
+    assert {k: v for k, v in twin.run_config.items() if k not in ("out", "trained_by")} == {
+        k: v for k, v in alone.run_config.items() if k != "out"
+    }
 
 
 def pytest_collection_modifyitems(config, items):

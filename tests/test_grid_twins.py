@@ -7,7 +7,9 @@ import json
 from pathlib import Path
 
 from llit_bench.grid import GridConfig, grid_table, run_grid, twin_plan
-from llit_bench.protocol import RunConfig
+from llit_bench.protocol import Result, RunConfig
+
+from .conftest import assert_same_run
 
 
 def test_twin_plan_follows_the_registry():
@@ -45,13 +47,9 @@ def test_a_grid_evaluates_a_twin_on_its_trainers_training_and_trains_one_that_co
     assert [(r["method"], r["status"]) for r in rows] == [("l2m", "done"), ("l2m-infer", "skipped (finished)")]
     alone = json.loads(Path(rows[0]["result"]).read_text())
     assert "trained_by" not in alone["run_config"]
-    # the twin's result is l2m's run alone but for where it trained (test_protocol's _same_run, on the files;
-    # the interrupted and resumed twin training: test_protocol's llit case)
-    for key in ("success_matrix", "returns_matrix", "metrics", "method"):  # method: config, setting, routing
-        assert alone[key] == twin[key], key
-    assert {k: v for k, v in twin["run_config"].items() if k not in ("out", "trained_by")} == {
-        k: v for k, v in alone["run_config"].items() if k != "out"
-    }
+    # the twin's result is l2m's run alone but for where it trained (the interrupted and resumed
+    # twin training: test_protocol's twins test)
+    assert_same_run(Result.from_dict(twin), Result.from_dict(alone))
     again = run_grid(cfg, log=log.append)
     assert [r["status"] for r in again] == ["skipped (finished)"] * 2
     assert "l2m             1 seeds  P " in grid_table(again)

@@ -13,7 +13,7 @@ from llit_bench.protocol import Result, RunConfig, Stopped, check_config, comput
 from llit_bench.protocol.routing import hijack_table
 from llit_bench.provenance import NUMERIC_CPU_FLAGS
 
-from .conftest import LIGHT, run_cli
+from .conftest import LIGHT, assert_same_run, run_cli
 
 
 def _cfg(smoke_datasets, tmp_path, method, **kw):
@@ -149,22 +149,12 @@ def _run_args(out, manifest_dir, *extra: str) -> list[str]:
     ]
 
 
-def _same_run(twin: Result, alone: Result) -> None:
-    """A twin's result is the result of its method run alone, but for where it was trained."""
-    assert twin.success_matrix == alone.success_matrix and twin.returns_matrix == alone.returns_matrix
-    assert twin.metrics == alone.metrics and twin.method == alone.method  # config, setting, diagnostics (routing too)
-    assert {k: v for k, v in twin.run_config.items() if k not in ("out", "trained_by")} == {
-        k: v for k, v in alone.run_config.items() if k != "out"
-    }
-
-
-# l2m-infer's twin l2m against l2m alone: test_grid_twins (the grid's late twin), on the same rule
-@pytest.mark.parametrize("trainer, twins", [("llit", ["llit-descriptor", "llit-descriptor-own"])])
-def test_twins_share_the_training_and_equal_runs_alone(trainer, twins, smoke_datasets, tmp_path):
+def test_twins_share_the_training_and_equal_runs_alone(smoke_datasets, tmp_path):
     """One training, evaluated as each twin, equals each twin's run alone; the run is interrupted inside
     task 1 and resumed, so the ARM, the shaped returns, the pool's counts and each twin's evaluations
-    so far must all come back from the checkpoint for the results to be equal."""
-    extra = FAST if trainer == "llit" else {}
+    so far must all come back from the checkpoint for the results to be equal. (l2m-infer's twin l2m
+    against l2m alone, on the same rule: test_grid_twins, the grid's late twin.)"""
+    trainer, twins, extra = "llit", ["llit-descriptor", "llit-descriptor-own"], FAST
     assert isinstance(run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins, max_steps=60), LIGHT), Stopped)
     with pytest.raises(LlitError, match="belongs to a different run configuration"):  # the twins are part of the run
         run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra), LIGHT)
@@ -172,15 +162,15 @@ def test_twins_share_the_training_and_equal_runs_alone(trainer, twins, smoke_dat
     alone = run(_cfg(smoke_datasets, tmp_path / "a", twins[0], extra=extra), LIGHT)
     runs = tmp_path / "t" / "runs" / "smoke" / "smoke"
     results = {m: Result.from_json((runs / m / "seed0" / "result.json").read_text()) for m in twins}
-    _same_run(results[twins[0]], alone)
+    assert_same_run(results[twins[0]], alone)
     assert trained.run_config["twins"] == twins and "trained_by" not in trained.run_config
     for m, r in results.items():
         assert r.method.name == m and r.run_config["trained_by"] == trainer and r.run_config["twins"] == []
         assert r.timing["train_seconds"] == trained.timing["train_seconds"] and r.timing["eval_seconds"] > 0
         assert (runs / m / "seed0" / "model.pt").exists() and not (runs / m / "seed0" / "checkpoint.pt").exists()
-    if trainer == "llit":  # told the task (llit-descriptor-own: and only its keys), against inferring it
-        assert {r.method.setting for r in results.values()} == {"task-descriptor"} and trained.method.setting == "task-agnostic"
-        assert results["llit-descriptor-own"].method.config["train"]["extra"]["own_keys"] is True
+    # told the task (llit-descriptor-own: and only its keys), against inferring it
+    assert {r.method.setting for r in results.values()} == {"task-descriptor"} and trained.method.setting == "task-agnostic"
+    assert results["llit-descriptor-own"].method.config["train"]["extra"]["own_keys"] is True
 
 
 @pytest.mark.parametrize(
