@@ -9,7 +9,6 @@ run took 42 s with one thread and 145 s with two while other processes ran). Spe
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import subprocess
 import sys
@@ -27,16 +26,8 @@ torch.set_num_threads(1)
 
 from llit_bench.grid import GridConfig, run_grid  # noqa: E402
 from llit_bench.protocol import Result, RunConfig  # noqa: E402
-from llit_bench.protocol.spec import load_protocol  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-
-# smoke with a quarter of its evaluation (1 episode per task, horizon 100) and half its batch, for the
-# tests of mechanics that read no figure from the protocol file: `run(cfg, LIGHT)`. Evaluation was
-# 60 % of a smoke run and training 35 % (cProfile of the finetune smoke run, 2026-12-18, Zen 1); the
-# protocol's schedule of steps is smoke's. Its results record this protocol and do not validate as
-# smoke results; the grid, verify and the leaderboard tests run smoke itself.
-LIGHT = dataclasses.replace(load_protocol("smoke"), eval_episodes=1, horizon=100, batch_size=8)
 
 
 def assert_same_run(twin: Result, alone: Result) -> None:

@@ -12,7 +12,7 @@ from llit_bench.methods import METHODS, field_docs, from_record, method_class, m
 from llit_bench.methods.config import coerce
 from llit_bench.protocol import Result, RunConfig, run
 
-from .conftest import LIGHT, REPO
+from .conftest import REPO
 
 
 def test_every_method_has_a_typed_config_with_a_documented_default():
@@ -110,7 +110,7 @@ def test_a_method_is_one_file_and_one_registry_line(smoke_datasets, tmp_path, mo
         progress=False,
         extra={"lr_scale": 0.0},
     )
-    result = run(cfg, LIGHT)
+    result = run(cfg)
     assert result.method.name == "scaled-lr" and result.method.config["train"]["extra"] == {"lr_scale": 0.0}
     assert len(result.success_matrix.steps) == 4
     # lr_scale 0 reached the optimiser: the trained weights are still the seed's initialisation

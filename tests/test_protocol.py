@@ -1,5 +1,6 @@
 """The real `llit-bench run` entry point on the smoke sequence and protocol, for every method."""
 
+import dataclasses
 import json
 import re
 
@@ -11,9 +12,10 @@ from llit_bench.leaderboard.validate import result_problems
 from llit_bench.methods import METHODS
 from llit_bench.protocol import Result, RunConfig, Stopped, check_config, compute_metrics, run
 from llit_bench.protocol.routing import hijack_table
+from llit_bench.protocol.spec import load_protocol
 from llit_bench.provenance import NUMERIC_CPU_FLAGS
 
-from .conftest import LIGHT, assert_same_run, run_cli
+from .conftest import assert_same_run, run_cli
 
 
 def _cfg(smoke_datasets, tmp_path, method, **kw):
@@ -41,16 +43,20 @@ VARIANTS = {"cotasp-d-frozen", "cotasp-alpha-frozen", "cotasp-both-frozen", "cot
 
 @pytest.mark.parametrize("method", sorted(set(METHODS) - VARIANTS))
 def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets, tmp_path):
-    result = run(_cfg(smoke_datasets, tmp_path, method, extra=FAST if method.startswith("llit") else {}), LIGHT)
+    # finetune runs a protocol object other than the file's (a shorter horizon): it must record what it ran
+    proto = dataclasses.replace(load_protocol("smoke"), horizon=90) if method == "finetune" else None
+    result = run(_cfg(smoke_datasets, tmp_path, method, extra=FAST if method.startswith("llit") else {}), proto)
     assert isinstance(result, Result)
     sm = result.success_matrix
     assert sm.steps == [20, 40, 60, 80] and np.asarray(sm.success).shape == (4, 2)
     assert {k: result.metrics[k] for k in "PFG"} == compute_metrics(sm.success, sm.steps, 40)  # numbers follow from the matrix
-    assert sm.episodes == [[1, 1]] * 4  # smoke's old schedule: every task, every evaluation (LIGHT: 1 episode)
-    assert result.protocol.spec == json.loads(json.dumps(LIGHT.to_dict()))  # the protocol it ran, not the file's
-    if method == "finetune":  # and so it is no smoke result: validation reads the protocol file
-        problems = result_problems(json.loads(result.to_json()), smoke_datasets[1].parent)
-        assert problems[0] == "protocol.spec.eval_episodes: 1, but protocol smoke v1 says 2" and "episode counts" in problems[-1]
+    assert sm.episodes == [[1, 1]] * 4  # smoke's old schedule: every task, every evaluation, 1 episode (v2)
+    assert result.protocol.spec == json.loads(json.dumps((proto or load_protocol("smoke")).to_dict()))
+    problems = result_problems(json.loads(result.to_json()), smoke_datasets[1].parent)
+    if method == "finetune":  # the protocol it ran, not the file's, and so no smoke result: validation reads the file
+        assert problems == ["protocol.spec.horizon: 90, but protocol smoke v2 says 100"]
+    else:
+        assert problems == []
     assert all(d["in_manifest"] for d in result.datasets) and len(result.datasets[0]["sha256"]) == 64
     assert result.method.task_aware == (method in ("packnet", "multitask", "hat")) and result.method.joint == (method == "multitask")
     assert result.timing["train_steps_per_s"] and result.package_versions["torch"].startswith("2.13")
@@ -99,10 +105,10 @@ def test_every_method_finishes_and_writes_a_valid_result(method, smoke_datasets,
 
 def test_resume_matches_uninterrupted(smoke_datasets, tmp_path):
     # a rerun of the same seed giving the same matrix is what `leaderboard verify` checks (test_leaderboard)
-    a = run(_cfg(smoke_datasets, tmp_path / "a", "ewc"), LIGHT)
-    stopped = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", max_steps=60), LIGHT)  # killed after task 0 and half of task 1
+    a = run(_cfg(smoke_datasets, tmp_path / "a", "ewc"))
+    stopped = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", max_steps=60))  # killed after task 0 and half of task 1
     assert isinstance(stopped, Stopped) and stopped.stopped_at == 60
-    resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", device="cpu"), LIGHT)  # `a` ran with auto: the same device here
+    resumed = run(_cfg(smoke_datasets, tmp_path / "c", "ewc", device="cpu"))  # `a` ran with auto: the same device here
     assert resumed.success_matrix == a.success_matrix and resumed.returns_matrix == a.returns_matrix
     assert resumed.hardware["device"] == a.hardware["device"] and resumed.hardware["device"]["type"] == "cpu"
     assert resumed.code_revisions is None  # resumed on the code that started it: one revision, `git_revision`
@@ -155,11 +161,11 @@ def test_twins_share_the_training_and_equal_runs_alone(smoke_datasets, tmp_path)
     so far must all come back from the checkpoint for the results to be equal. (l2m-infer's twin l2m
     against l2m alone, on the same rule: test_grid_twins, the grid's late twin.)"""
     trainer, twins, extra = "llit", ["llit-descriptor", "llit-descriptor-own"], FAST
-    assert isinstance(run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins, max_steps=60), LIGHT), Stopped)
+    assert isinstance(run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins, max_steps=60)), Stopped)
     with pytest.raises(LlitError, match="belongs to a different run configuration"):  # the twins are part of the run
-        run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra), LIGHT)
-    trained = run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins), LIGHT)
-    alone = run(_cfg(smoke_datasets, tmp_path / "a", twins[0], extra=extra), LIGHT)
+        run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra))
+    trained = run(_cfg(smoke_datasets, tmp_path / "t", trainer, extra=extra, twins=twins))
+    alone = run(_cfg(smoke_datasets, tmp_path / "a", twins[0], extra=extra))
     runs = tmp_path / "t" / "runs" / "smoke" / "smoke"
     results = {m: Result.from_json((runs / m / "seed0" / "result.json").read_text()) for m in twins}
     assert_same_run(results[twins[0]], alone)
@@ -244,8 +250,6 @@ def test_corrupt_checkpoint_is_named(smoke_datasets, tmp_path):
 
 def test_checkpoint_of_other_method_defaults_is_refused(smoke_datasets, tmp_path, monkeypatch):
     """A default changed between the interruption and the resume: the checkpoint is not finished under it."""
-    import dataclasses
-
     from llit_bench.methods import method_class
 
     cfg = _cfg(smoke_datasets, tmp_path, "ewc", max_steps=20)
@@ -274,7 +278,7 @@ def test_mixed_cross_domain_sequence_runs_end_to_end(tmp_path, minari_root):
         manifest_dir=str(tmp_path / "man"),
         progress=False,
     )
-    result = run(cfg, LIGHT)
+    result = run(cfg)
     assert np.asarray(result.success_matrix.success).shape == (6, 3)
     assert result.method.config["model"]["state_dim"] == max(len(get_task(t).obs_descriptions["space"]) for t in tasks)
     assert {get_task(t).domain for t in tasks} >= {"metaworld", "classic"}
@@ -307,7 +311,6 @@ def test_damaged_inputs_are_one_line_errors(smoke_datasets, tmp_path):
 
 def test_lite_mixed_is_lite_on_mixed_data():
     """lite-mixed differs from lite in its data quality alone (and its name, text and sequences)."""
-    from llit_bench.protocol import load_protocol
 
     lite, mixed = load_protocol("lite").to_dict(), load_protocol("lite-mixed", "cw10").to_dict()
     assert mixed["quality"] == "mixed" and lite["quality"] == "expert"

@@ -38,7 +38,7 @@ def test_lite_v4_schedule_evaluates_task_ends_and_the_end_on_50_goals():
 def test_old_protocols_keep_their_schedule():
     proto = load_protocol("smoke")
     steps, counts = schedule_of(proto, ["a", "b"])
-    assert steps == [20, 40, 60, 80] and counts == [[2, 2]] * 4
+    assert steps == [20, 40, 60, 80] and counts == [[1, 1]] * 4
 
 
 def test_repeated_tasks_share_their_evaluation():
@@ -202,9 +202,11 @@ def test_f_standard_error_adds_both_terms():
 def test_compare_reports_episode_noise_beside_seed_noise():
     from llit_bench.leaderboard.compare import compare, format_comparison, runs_of
 
-    subs = REPO / "leaderboards" / "submissions"
-    a, b = runs_of(str(subs / "agem-smoke-smoke.json")), runs_of(str(subs / "finetune-smoke-smoke.json"))
+    # the cw10 lite v4 preview's three-seed pair: 50 episodes per final entry (smoke's 1 gives SE 0)
+    subs = REPO / "leaderboards" / "preview" / "submissions"
+    a, b = runs_of(str(subs / "llit-cw10-lite.json")), runs_of(str(subs / "l2m-cw10-lite.json"))
     c = compare(a, b)
-    se = [p_standard_error(r.success_matrix.success[-1], [2, 2]) for r in a + b]
+    se = [p_standard_error(r.success_matrix.success[-1], r.success_matrix.episodes[-1]) for r in a + b]
+    assert all(r.success_matrix.episodes[-1] == [50] * 10 for r in a + b) and min(se) > 0
     assert c["metrics"]["P"]["episode_se"] == pytest.approx(np.sqrt(np.sum(np.square(se))) / 3)
     assert c["metrics"]["G"]["episode_se"] is None and "episode SE" in format_comparison(c)
