@@ -233,6 +233,21 @@ def _ray_cell(rc: RunConfig, threads: int, argv: list[str], blas: str | None = N
     return row
 
 
+def land_results(row: dict[str, Any]) -> list[Path]:
+    """Write the result files that travelled back with a Ray cell's row (`result_json`) where the
+    driver lacks them, as a driver without the cluster's shared folder does; a copy the driver
+    already holds is its own (the shared folder's, or an earlier landing) and is kept. Returns the
+    paths written; the row no longer carries the texts."""
+    written = []
+    for name, text in row.pop("result_json", {}).items():
+        path = Path(name)
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(path, text)
+            written.append(path)
+    return written
+
+
 def _run_grid_ray(cfg: GridConfig, log) -> list[dict[str, Any]]:
     """Every unfinished cell as a Ray task with `cpus_per_cell` CPUs and `gpus_per_cell` GPUs; rows as `run_grid`.
 
@@ -290,10 +305,7 @@ def _run_grid_ray(cfg: GridConfig, log) -> list[dict[str, Any]]:
             except ray.exceptions.RayError as e:  # the worker died, or raised something that is not an LlitError
                 path = rc.run_dir() / "result.json"
                 row = {"method": method, "seed": seed, "result": str(path), "status": "failed", "error": str(e).splitlines()[0]}
-            for name, text in row.pop("result_json", {}).items():
-                if not Path(name).exists():
-                    Path(name).parent.mkdir(parents=True, exist_ok=True)
-                    atomic_write_text(Path(name), text)
+            land_results(row)
             finished(i, row)
             for t in rc.twins:  # evaluated on this cell's training
                 finished(index[(t, seed)], _twin_row(cell_config(cfg, t, seed), row, evaluated=True))

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from llit_bench.errors import LlitError
-from llit_bench.grid import GridConfig, cell_config, run_grid
+from llit_bench.grid import GridConfig, cell_config, land_results, run_grid
 
 pytestmark = pytest.mark.xdist_group("grid")  # with test_leaderboard: one worker builds the smoke grid
 
@@ -78,3 +78,17 @@ def test_a_ray_node_with_other_blas_kernels_is_refused(grid):
         LlitError, match=r"runs OpenBLAS's \w+ kernels, the driver's NoSuchKernel: .*OPENBLAS_CORETYPE=NoSuchKernel ray start"
     ):
         _ray_cell(cell_config(cfg, "finetune", 0), 1, [], blas="NoSuchKernel")
+
+
+def test_results_that_travel_back_from_ray_land_where_the_driver_lacks_them(tmp_path):
+    """A driver without the cluster's shared folder gets each cell's results (its twins' too) with
+    the row and writes them under its own paths; a copy it already holds is kept, not overwritten."""
+    trainer, twin = tmp_path / "l2m-infer" / "seed0" / "result.json", tmp_path / "l2m" / "seed0" / "result.json"
+    twin.parent.mkdir(parents=True)
+    twin.write_text("the driver's own copy")
+    row = {"method": "l2m-infer", "result_json": {str(trainer): '{"from": "the node"}', str(twin): "the node's copy"}}
+    assert land_results(row) == [trainer] and "result_json" not in row
+    assert json.loads(trainer.read_text()) == {"from": "the node"} and twin.read_text() == "the driver's own copy"
+    assert [p.name for p in trainer.parent.iterdir()] == ["result.json"] and land_results(
+        row
+    ) == []  # no temporary file left; a row lands once
