@@ -55,7 +55,7 @@ def _bad_files(tmp: Path) -> dict[str, Path]:
     files["spec"] = tmp / "spec.json"
     files["spec"].write_text(json.dumps(spec))
     odd = json.loads(json.dumps(sub))
-    odd["runs"][0]["success_matrix"]["success"][0][0] = 0.3  # not a multiple of 1/2 (smoke: 2 episodes)
+    odd["runs"][0]["success_matrix"]["success"][0][0] = 0.3  # not a multiple of 1/1 (smoke v2: 1 episode)
     files["odd"] = tmp / "odd.json"
     files["odd"].write_text(json.dumps(odd))
     files["not_json"] = tmp / "manifest.json"
@@ -122,7 +122,7 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
         (["leaderboard", "validate", str(f["truncated"])], "not valid JSON"),
         (["leaderboard", "validate", str(f["deep"])], "nested more than"),
         (["leaderboard", "validate", str(f["spec"])], "protocol.spec.threshold"),
-        (["leaderboard", "validate", str(f["odd"])], "is not a success rate of 2 episodes"),
+        (["leaderboard", "validate", str(f["odd"])], "is not a success rate of 1 episode (a multiple of 1/1"),
         (["leaderboard", "compare", str(f["truncated"]), str(SUB)], "not valid JSON"),
         (["leaderboard", "compare", str(SUB)], "give two sides"),
         (["leaderboard", "pack", str(SUB)], "give -o"),

@@ -65,8 +65,8 @@ def test_every_committed_result_rebuilds_its_method_config():
             # default changed later (l2m's adapter: ia3 before the LoRA default), else today's default
             defaults = method_config(name, {}).to_dict() | type(cfg).RECORD_DEFAULTS
             assert all(rebuilt[k] == defaults[k] for k in rebuilt.keys() - recorded.keys()), path.name
-            if "pool_size" in recorded and name != "l2p":
-                assert cfg.adapter == "ia3", path.name  # no committed run used LoRA
+            if "pool_size" in recorded and name != "l2p":  # the lite v3 archive predates LoRA; smoke v2's board does not
+                assert cfg.adapter == ("ia3" if "archive" in path.parts else method_config(name, {}).adapter), path.name
             assert cfg.resolve(run_["sequence"]["name"]) == cfg  # recorded resolved: nothing left to decide
 
 

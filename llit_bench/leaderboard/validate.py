@@ -132,7 +132,7 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
                 continue
             if not (isinstance(x, (int, float)) and math.isfinite(x) and 0 <= x <= 1 and abs(x * n - round(x * n)) < 1e-6):
                 out.append(
-                    f"{where}success_matrix.success[{e}][{i}]: {x!r} is not a success rate of {n} episodes (a multiple of 1/{n} in [0, 1])"
+                    f"{where}success_matrix.success[{e}][{i}]: {x!r} is not a success rate of {n} episode{'' if n == 1 else 's'} (a multiple of 1/{n} in [0, 1])"
                 )
                 return out
     metrics = compute_metrics(sm.success, sm.steps, proto.steps_per_task, proto.threshold, proto.consecutive)
