@@ -244,7 +244,7 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
 
     sub, manifests, _ = submission
     run = copy.deepcopy(sub["runs"][0])
-    run["success_matrix"]["success"] = [[0.5, 0.0], [1.0, 0.0], [1.0, 0.5], [1.0, 1.0]]  # steps 20, 40, 60, 80
+    run["success_matrix"]["success"] = [[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 1.0]]  # steps 20, 40, 60, 80 (smoke: 1 episode)
     run["metrics"] = compute_metrics(run["success_matrix"]["success"], run["success_matrix"]["steps"], 40)
     refs = tmp_path / "refs"
     refs.mkdir()
@@ -252,12 +252,13 @@ def test_forward_transfer_against_single_task_references(submission, tmp_path):
     shutil.copytree(manifests, tmp_path / "man")
     shutil.copy(manifests / "smoke.json", tmp_path / "man" / "cw10.json")
     manifests = tmp_path / "man"
-    _write(refs, _single_task_reference(run, 0, [0.0, 0.5]), "a.json")  # AUC^b 0.25
-    _write(refs, _single_task_reference(run, 1, [0.5, 1.0]), "b.json")  # AUC^b 0.75
+    _write(refs, _single_task_reference(run, 0, [0.0, 1.0]), "a.json")  # AUC^b 0.5
+    _write(refs, _single_task_reference(run, 1, [0.0, 0.0]), "b.json")  # AUC^b 0
+    version = sub["runs"][0]["protocol"]["version"]
     table = load_references(refs, manifests)
-    assert table == {("smoke", 1, "metaworld/faucet-close-v3"): 0.25, ("smoke", 1, "metaworld/window-close-v3"): 0.75}
-    # task 0: AUC 0.75 → (0.75 − 0.25) / 0.75 = 2/3; task 1: AUC 0.75 → (0.75 − 0.75) / 0.25 = 0
-    assert forward_transfer_of(Result.from_dict(run), table) == pytest.approx((2 / 3 + 0.0) / 2)
+    assert table == {("smoke", version, "metaworld/faucet-close-v3"): 0.5, ("smoke", version, "metaworld/window-close-v3"): 0.0}
+    # task 0: AUC 0.5 → (0.5 − 0.5) / 0.5 = 0; task 1: AUC 0.5 → (0.5 − 0) / 1 = 0.5
+    assert forward_transfer_of(Result.from_dict(run), table) == pytest.approx((0.0 + 0.5) / 2)
     joint = copy.deepcopy(run)
     joint["method"]["joint"] = True
     assert forward_transfer_of(Result.from_dict(joint), table) is None

@@ -171,7 +171,8 @@ def test_a_run_on_a_probe_schedule(smoke_datasets, tmp_path):
     """The real run loop on a v4-style schedule: probes fill only the task in training, the task end
     and the end have more episodes, and the metrics read the right entries."""
     root, manifest = smoke_datasets
-    proto = dataclasses.replace(load_protocol("smoke"), probe_every=10, probe_episodes=1, end_episodes=3)
+    # curve evaluations of 2 episodes, so a probe (1), a curve entry (2) and an end entry (3) differ
+    proto = dataclasses.replace(load_protocol("smoke"), eval_episodes=2, probe_every=10, probe_episodes=1, end_episodes=3)
     cfg = RunConfig(
         method="finetune",
         sequence="smoke",
