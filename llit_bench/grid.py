@@ -242,8 +242,7 @@ def land_results(row: dict[str, Any]) -> list[Path]:
     for name, text in row.pop("result_json", {}).items():
         path = Path(name)
         if not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(path, text)
+            atomic_write_text(path, text)  # makes the folder too
             written.append(path)
     return written
 

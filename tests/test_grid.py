@@ -89,6 +89,5 @@ def test_results_that_travel_back_from_ray_land_where_the_driver_lacks_them(tmp_
     row = {"method": "l2m-infer", "result_json": {str(trainer): '{"from": "the node"}', str(twin): "the node's copy"}}
     assert land_results(row) == [trainer] and "result_json" not in row
     assert json.loads(trainer.read_text()) == {"from": "the node"} and twin.read_text() == "the driver's own copy"
-    assert [p.name for p in trainer.parent.iterdir()] == ["result.json"] and land_results(
-        row
-    ) == []  # no temporary file left; a row lands once
+    assert [p.name for p in trainer.parent.iterdir()] == ["result.json"]  # no temporary file left
+    assert land_results(row) == []  # a row lands once
