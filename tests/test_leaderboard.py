@@ -315,6 +315,12 @@ def test_compare_pairs_the_seeds_and_says_what_three_seeds_can_show(tmp_path):
     other_kernel[0].datasets[0]["sha256"] = "0" * 64  # that seed's A run read another kernel's collection
     d = compare(other_kernel, b)
     assert d["same_data"].count(False) == 1 and "the same dataset bytes on 2 of 3" in format_comparison(d)
+    assert all(ma == mb for ma, mb in c["machines"]) and "machine kinds" not in format_comparison(c)
+    other_machine = copy.deepcopy(a)
+    zen1 = min(other_machine, key=lambda r: r.seed)  # seed 0's A run on a CPU without AVX-512 or bf16 units
+    zen1.hardware = {**zen1.hardware, "torch_cpu_capability": "AVX2", "device": {**zen1.hardware.get("device", {}), "bf16": False}}
+    text = format_comparison(compare(other_machine, b))
+    assert "1 of 3 pairs ran on two machine kinds (seed 0: A on " in text and "(AVX2, no bf16 units), B on" in text
     # a difference of float noise (0.56 against 0.5599999999999999, as stored results hold) is a tie, not a win
     noisy = copy.deepcopy(a)
     for ra, rb in zip(sorted(noisy, key=lambda r: r.seed), sorted(b, key=lambda r: r.seed)):

@@ -12,7 +12,8 @@ spread contains but which a seed-by-seed pairing cannot remove), their 90 % perc
 difference" each difference is as likely positive as negative, so all 2^n sign patterns are
 equally likely). Its smallest possible p is 2 / 2^n: 0.25 for 3 seeds, so three seeds can never
 separate two methods at 0.05, whatever the effect; and a percentile bootstrap of so few values
-covers too little. The report says both rather than let a table of means suggest more.
+covers too little. The report says both rather than let a table of means suggest more. It also says
+which pairs ran on two machine kinds (`build.machine_of`), whose differences hold the machine's noise.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from ..errors import LlitError
 from ..protocol.metrics import f_standard_error, p_standard_error
 from ..protocol.result import Result
 from ..protocol.transfer import forward_transfer_of
-from .build import bootstrap_interval
+from .build import bootstrap_interval, machine_of
 from .validate import read_json, result_problems
 
 LOWER_IS_BETTER = {"P": False, "F": True, "G": True, "FT": False}
@@ -99,6 +100,10 @@ def compare(runs_a: list[Result], runs_b: list[Result], references: dict | None 
         # a manifest accepts other OpenBLAS kernels' bytes of a dataset (store.accepted_sha256): a pair
         # collected on two kernels is still one seed, but not the very same data
         "same_data": [_data(by_a[s]) == _data(by_b[s]) for s in seeds],
+        # two CPU kinds run other kernels (and, with bf16 units, another precision): measured on cw10
+        # lite, one llit config and seed moved P by ~0.06 between Zen 1 fp32 and Zen 5 bf16, as much as
+        # a seed, so a pair from two machine kinds carries that noise besides the method's difference
+        "machines": [[machine_of(by_a[s].hardware), machine_of(by_b[s].hardware)] for s in seeds],
         "metrics": {},
     }
     values = {m: ([by_a[s].metrics[m] for s in seeds], [by_b[s].metrics[m] for s in seeds]) for m in ("P", "F", "G")}
@@ -148,6 +153,8 @@ def format_comparison(c: dict) -> str:
     backbone = f"; the same pre-trained backbone on {shared} of {n}" if shared else ""
     same_data = c.get("same_data", [True] * n)
     data = "" if all(same_data) else f"; the same dataset bytes on {sum(same_data)} of {n} (the others: two OpenBLAS kernels' collections)"
+    machines = c.get("machines", [])
+    crossed = [(s, a, b) for s, (a, b) in zip(c["seeds"], machines) if a != b]
     lines = [
         f"{c['A']} − {c['B']} on {c['sequence']} · {c['protocol']}, seeds {', '.join(map(str, c['seeds']))}{backbone}{data}",
         f"{'metric':6s} {'A':>7s} {'B':>7s} {'A − B, mean ± std':>19s} {'episode SE':>10s} {'90 % interval':>17s} {'A better':>9s} {'sign-flip p':>11s}",
@@ -164,6 +171,12 @@ def format_comparison(c: dict) -> str:
         lines.append(
             f"{', '.join(noisy)}: the mean difference is within 2 episode SE (the noise of the goals drawn, without any seed noise); "
             "it says nothing about which method is better."
+        )
+    if crossed:
+        pairs = "; ".join(f"seed {s}: A on {a}, B on {b}" for s, a, b in crossed)
+        lines.append(
+            f"{len(crossed)} of {n} pairs ran on two machine kinds ({pairs}): other kernels and precision move a run "
+            "by as much as a seed, so those differences hold machine noise besides the methods'; pair runs of one kind."
         )
     floor = 2 / 2**n
     if floor > 0.05:
