@@ -122,6 +122,7 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     rec = verify(good, root=str(root), manifest_dir=str(manifests), keep=str(keep), records=records, exact=True)
     assert rec["passed"] and rec["exact"] and [s["seed"] for s in rec["seeds"]] == [0, 1, 2]  # every seed by default
     assert all(s["same_dataset_bytes"] for s in rec["seeds"])  # the reruns read the very datasets the runs did
+    assert all(s["returns_exact"] is True for s in rec["seeds"])  # every episode return, bit for bit
     assert all(s["max_abs_diff"] == 0.0 and s["first_difference"] is None and s["dP"] == 0.0 for s in rec["seeds"])
     assert rec["seeds"][0]["run_git_revision"] == sub["runs"][0]["git_revision"] and "git_revision" in rec
     assert sorted(p.stem for p in records.glob("*.json")) == sorted(run_sha256(r) for r in sub["runs"])
@@ -160,6 +161,13 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     }
     assert s1["entries_differing"] == len(flipped) and s1["dP"] == pytest.approx(sub["runs"][1]["metrics"]["P"] - r["metrics"]["P"])
     assert json.loads(Path(s1["rerun"]).read_text())["success_matrix"]["success"][-1] == good_last
+    # one return moved in its last bits, every success kept: an exact rerun compares returns too
+    nudged = copy.deepcopy(sub)
+    rm = nudged["runs"][2]["returns_matrix"]
+    rm[0][0] = float(np.nextafter(rm[0][0], np.inf))
+    rec = verify(_write(tmp_path, nudged, "nudged.json"), [2], str(root), str(manifests), keep=str(keep), records=records, exact=True)
+    (s2,) = rec["seeds"]
+    assert not rec["passed"] and s2["entries_differing"] == 0 and s2["returns_exact"] is False and not s2["exact"]
 
 
 def test_free_text_renders_as_plain_text_in_both_boards(submission, tmp_path):

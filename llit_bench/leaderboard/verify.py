@@ -5,7 +5,7 @@ resolved config (`methods.from_record`), the sequence, protocol and seed, with t
 threads. Every seed is rerun unless `seeds` says otherwise.
 
 When a verification passes. On the machine kind a run was made on, a rerun is exact: every entry
-of the success matrix equal (the protocol fixes every seed). Across CPUs, float reductions differ in
+of the success matrix and every mean return equal, bit for bit (the protocol fixes every seed). Across CPUs, float reductions differ in
 their last bits, a policy can flip an episode, and from there the rerun is a fresh sample of the
 episodes. Each entry is a mean of n episodes, so a difference of two such samples has a standard
 deviation of at most sqrt(2 · 1/4 / n) (p(1 − p) ≤ 1/4). The rule, with z = 3:
@@ -168,11 +168,15 @@ def verify(
                 raise LlitError(f"verify: seed {seed}'s rerun has a success matrix of shape {b.shape}, the submission's {a.shape}")
             gap = np.nan_to_num(np.abs(a - b))  # not evaluated in both: no difference
             differ = np.argwhere(gap > 1e-9)  # (evaluation, task) of every entry that changed
+            same_returns = _same_returns(recorded.returns_matrix, fresh.returns_matrix)
             per_seed.append(
                 {
                     "seed": seed,
                     "run_sha256": run_sha256(docs[seed]),
-                    "exact": not len(differ),
+                    "exact": not len(differ) and same_returns is not False,
+                    # every episode return bit for bit (None: the run records no returns); success alone can
+                    # agree while the rollouts already differ in their last bits
+                    "returns_exact": same_returns,
                     "max_abs_diff": round(float(gap.max()), 6),
                     "entries_differing": int(len(differ)),
                     "entries_outside_bound": int((gap > bound + 1e-9).sum()),
@@ -241,6 +245,13 @@ def verification_of(run: dict[str, Any], records: Path | None) -> dict | None:
         return None
     ok = isinstance(rec, dict) and rec.get("passed") is True and isinstance(rec.get("run"), dict) and rec["run"].get("run_sha256") == h
     return rec if ok else None
+
+
+def _same_returns(recorded: list | None, fresh: list | None) -> bool | None:
+    """Whether two returns matrices are equal entry for entry (None where the recorded run has none)."""
+    if recorded is None:
+        return None
+    return np.array_equal(np.asarray(recorded, dtype=float), np.asarray(fresh, dtype=float), equal_nan=True)
 
 
 def _first_difference(matrix, a: np.ndarray, b: np.ndarray, differ: np.ndarray) -> dict | None:

@@ -22,6 +22,16 @@ import torch.nn.functional as F
 from .dt import Modulation
 
 
+def pick(table: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Rows `idx` (B,) of a parameter table (M, ...) -> (B, ...), as `table[idx]` but with a backward
+    that is the same on every run. `table[idx]`'s gradient is an accumulating index_put, which on the
+    CPU adds rows that share a key with atomic adds from several threads once the gradient has 32k
+    elements: the sum's order, hence its last bits, then depends on thread timing (two runs of one
+    seed differed beside a CPU-bound process). `index_select`'s gradient, an index_add, adds them in
+    row order: what `torch.use_deterministic_algorithms` makes of the first."""
+    return torch.index_select(table, 0, idx)
+
+
 class KeyPool(nn.Module):
     """Keys, their selection counts and the selection rule; subclasses add what each key owns."""
 
@@ -68,7 +78,8 @@ class ModulationPool(KeyPool):
 
     def modulation(self, idx: torch.Tensor) -> Modulation:
         """The selected keys' vectors, laid out as the DT's hooks take them: (L, B, d|4d)."""
-        return Modulation(self.l_k[idx].transpose(0, 1), self.l_v[idx].transpose(0, 1), self.l_ff[idx].transpose(0, 1))
+        l_k, l_v, l_ff = (pick(p, idx).transpose(0, 1) for p in (self.l_k, self.l_v, self.l_ff))
+        return Modulation(l_k, l_v, l_ff)
 
     def key_vectors(self) -> torch.Tensor:
         """(M, P) what each key owns, as a deviation from doing nothing: (l_k, l_v, l_ff) − 1."""
@@ -95,8 +106,8 @@ class LoRAPool(KeyPool):
 
     def modulation(self, idx: torch.Tensor) -> Modulation:
         """The selected keys' adapters, (L, B, d, r) and (L, B, r, d|4d), as the DT's LoRA hooks take them."""
-        pick = [getattr(self, n)[idx].transpose(0, 1) for n in ("q_a", "q_b", "v_a", "v_b", "ff_a", "ff_b")]
-        return Modulation(None, None, None, lora=tuple(pick))
+        lora = tuple(pick(getattr(self, n), idx).transpose(0, 1) for n in ("q_a", "q_b", "v_a", "v_b", "ff_a", "ff_b"))
+        return Modulation(None, None, None, lora=lora)
 
     def key_vectors(self) -> torch.Tensor:
         """(M, P) what each key owns, as a deviation from doing nothing: every block's B A, flattened."""
@@ -141,4 +152,4 @@ class PromptPool(nn.Module):
 
     def prompt(self, idx: torch.Tensor) -> torch.Tensor:
         """(B, N) selected keys -> their prompt tokens (B, N·Lp, d)."""
-        return self.prompts[idx].flatten(1, 2)
+        return pick(self.prompts, idx.flatten()).unflatten(0, idx.shape).flatten(1, 2)
