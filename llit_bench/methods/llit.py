@@ -36,7 +36,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..models.arm import AuxiliaryRewardModel, spearman
+from ..models.arm import AuxiliaryRewardModel, PotentialShaping, spearman
 from ..models.pool import state_query
 from ..tasks import get_sequence, get_task
 from .l2m import L2M, SHARED, L2MConfig
@@ -255,8 +255,7 @@ class LLITDescriptor(L2M):
     def eval_shaping(self):
         if self.arm is None or self.cfg.lam == 0:
             return None
-        lam = self.cfg.lam
-        return lambda s_t, s_t1, k, rows=None: lam * (self._phi(s_t1, k) - self._phi(s_t, k))
+        return PotentialShaping(self._phi, self.cfg.lam)  # the evaluated task's tips
 
     # -- the protocol's calls -------------------------------------------------------------------
     def begin_task(self, task, data, steps):

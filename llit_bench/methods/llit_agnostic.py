@@ -36,6 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from ..data.windows import sample_windows
+from ..models.arm import PotentialShaping
 from ..models.pool import state_query
 from .l2m import L2M
 from .llit import LLITConfig, LLITDescriptor
@@ -161,11 +162,10 @@ class LLIT(LLITDescriptor):
     def eval_shaping(self):
         if self.arm is None or self.cfg.lam == 0:
             return None
-        lam = self.cfg.lam
+        once = PotentialShaping(self._phi, self.cfg.lam)
 
         def shaping(s_t, s_t1, _task_index, rows):  # the true index is ignored: the inferred task's tips
-            k = self.inferred[torch.as_tensor(rows)].cpu()
-            return lam * (self._phi(s_t1, k) - self._phi(s_t, k))
+            return once(s_t, s_t1, self.inferred[torch.as_tensor(rows)].cpu(), rows)
 
         return shaping
 
