@@ -224,9 +224,10 @@ def _cmd_methods(args: argparse.Namespace) -> int:
     if args.show:
         cls = method_class(args.show)
         print(f"{args.show}: {(cls.__doc__ or sys.modules[cls.__module__].__doc__ or '').strip().splitlines()[0]}")
-        docs, defaults = field_docs(cls.Config), cls.Config().to_dict()
+        docs, defaults, ranges = field_docs(cls.Config), cls.Config().to_dict(), cls.Config.field_ranges()
         for key, tp in cls.Config.field_types().items():
-            print(f"  {key} ({type_name(tp)}) = {defaults[key]!r}\n      {docs.get(key, '')}")
+            allowed = f", {ranges[key]}" if key in ranges else ""
+            print(f"  {key} ({type_name(tp)}{allowed}) = {defaults[key]!r}\n      {docs.get(key, '')}")
         if not defaults:
             print("  no coefficients")
         return 0

@@ -73,6 +73,10 @@ class GridConfig:
     def __post_init__(self):
         if not self.methods or not self.seeds:
             raise LlitError("grid: give at least one method and one seed, e.g. --methods finetune,l2m --seeds 0,1,2")
+        for flag, values in (("--methods", self.methods), ("--seeds", self.seeds)):
+            twice = sorted({str(v) for v in values if values.count(v) > 1})
+            if twice:
+                raise LlitError(f"grid: {flag} lists {', '.join(twice)} more than once; list each once (every cell runs once)")
         if self.executor not in ("serial", "ray"):
             raise LlitError(f"grid: --executor {self.executor!r}: expected serial or ray")
         if self.cpus_per_cell < 1 or self.gpus_per_cell < 0:

@@ -89,6 +89,18 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
         ([*run, "--method", "ewc", "--set", "lamda=0.5"], "ewc: unknown coefficient 'lamda'"),
         ([*run, "--method", "ewc", "--set", "coef=abc"], "ewc: coef='abc': expected float"),
         ([*run, "--method", "ewc", "--set", "coef"], "--set 'coef': expected key=value"),
+        ([*run, "--method", "ewc", "--set", "coef=-1"], "ewc: coef=-1 is out of range; give coef a number ≥ 0"),
+        ([*run, "--method", "ewc", "--set", "coef=NaN"], "ewc: coef=nan is not a finite number; give coef a number ≥ 0"),
+        (
+            [*run, "--method", "ewc", "--set", "importance_batches=0"],
+            "importance_batches=0 is out of range; give importance_batches a number ≥ 1",
+        ),
+        ([*run, "--method", "l2m", "--set", "pool_size=0"], "l2m: pool_size=0 is out of range; give pool_size a number ≥ 1"),
+        (
+            [*run, "--method", "vcl", "--set", "init_logvar=Infinity"],
+            "vcl: init_logvar=inf is not a finite number; give init_logvar any finite number",
+        ),
+        ([*run, "--method", "packnet", "--set", "prune_at=1"], "packnet: prune_at=1 is out of range; give prune_at a number in [0, 1)"),
         ([*run, "--method", "finetune", "--out", str(f["a_file"])], "is a file; give a folder"),
         ([*run, "--method", "finetune", "--out", "/proc/llit-bench-x"], "cannot create"),
         ([*run, "--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'"),
@@ -96,6 +108,8 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
         (["grid", "--methods", "finetune", "--sequence", "smoke", "--seeds", "a,b"], "--seeds 'a,b': expected comma-separated integers"),
         (["grid", "--methods", "finetune,nope", "--sequence", "smoke"], "unknown method 'nope'"),
         (["grid", "--methods", "ewc", "--sequence", "smoke", "--set", "nosuchkey=1"], "ewc: unknown coefficient 'nosuchkey'"),
+        (["grid", "--methods", "finetune", "--sequence", "smoke", "--seeds", "0,0"], "grid: --seeds lists 0 more than once"),
+        (["grid", "--methods", "finetune,finetune", "--sequence", "smoke"], "grid: --methods lists finetune more than once"),
         (["infer"], "give --task ID"),
         (["infer", "--task", "metaworld/nosuch-v3"], "unknown task"),
         (

@@ -21,6 +21,11 @@ def test_bad_executor_settings_are_one_line_errors():
         GridConfig(["finetune"], [0], "smoke", address="auto")
     with pytest.raises(LlitError, match="--cpus-per-cell must be at least 1"):
         GridConfig(["finetune"], [0], "smoke", executor="ray", cpus_per_cell=0)
+    # a cell listed twice would run once and be reported "skipped (finished)": refused before any work
+    with pytest.raises(LlitError, match=r"^grid: --seeds lists 0 more than once; list each once"):
+        GridConfig(["finetune"], [0, 1, 0], "smoke")
+    with pytest.raises(LlitError, match=r"^grid: --methods lists finetune more than once"):
+        GridConfig(["finetune", "l2m", "finetune"], [0], "smoke")
 
 
 def _comparable(path: Path) -> dict:

@@ -170,6 +170,19 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
     assert not rec["passed"] and s2["entries_differing"] == 0 and s2["returns_exact"] is False and not s2["exact"]
 
 
+def test_a_submission_without_a_code_link_validates_and_shows_none(submission, tmp_path):
+    """`pack` and `grid --pack` default --code to none (their help says so): an unknown link stays empty."""
+    sub, manifests, _ = submission
+    bare = copy.deepcopy(sub)
+    bare["code"] = ""
+    assert submission_problems(bare, manifests) == []
+    subs = tmp_path / "subs"
+    subs.mkdir()
+    _write(subs, bare, "finetune.json")
+    row = next(ln for ln in build(subs, tmp_path / "board", manifests)[0].read_text().splitlines() if ln.startswith("| finetune |"))
+    assert row.rstrip(" |").endswith(sub["submitter"])  # no "()" where the link would be
+
+
 def test_free_text_renders_as_plain_text_in_both_boards(submission, tmp_path):
     sub, manifests, _ = submission
     evil = copy.deepcopy(sub)

@@ -24,6 +24,33 @@ def test_every_method_has_a_typed_config_with_a_documented_default():
         assert method_config(name) == cls()  # no overrides: the defaults
 
 
+def test_every_number_field_has_a_range_its_default_keeps_and_show_prints():
+    import math
+
+    from llit_bench.methods.config import range_problem
+
+    for name in METHODS:
+        cls = method_class(name).Config
+        ranges, defaults = cls.field_ranges(), cls().to_dict()
+        for key, tp in cls.field_types().items():
+            if tp in (int, float) or key in ranges:
+                assert key in ranges or tp is int, f"{name}.{key}: a float without a range"
+                assert range_problem(defaults[key], ranges.get(key)) is None, f"{name}.{key}={defaults[key]} outside {ranges.get(key)}"
+        for key in [k for k in ranges if float in (cls.field_types()[k],)]:  # NaN and the infinities: outside every range
+            for bad in (math.nan, math.inf, -math.inf):
+                with pytest.raises(LlitError, match=rf"^{name}: {key}={bad!r} is not a finite number; give {key} "):
+                    method_config(name, {key: bad})
+    with pytest.raises(LlitError, match=r"^hat: capacity=-0\.5 is out of range; give capacity a number ≥ 0$"):
+        method_config("hat", {"capacity": -0.5})
+    assert method_config("hat", {"anneal_steps": "auto"}).anneal_steps == "auto"  # a range bounds numbers only
+    with pytest.raises(LlitError, match=r"anneal_steps=0 is out of range; give anneal_steps a number ≥ 1"):
+        method_config("hat", {"anneal_steps": 0})
+    from .conftest import run_cli as _run
+
+    shown = _run(["methods", "--show", "packnet"], REPO).stdout
+    assert "prune_at (float, in [0, 1)) = 0.9" in shown
+
+
 def test_coerce_accepts_only_the_declared_type():
     from typing import Literal
 

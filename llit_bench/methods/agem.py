@@ -9,18 +9,19 @@ g·g_ref < 0 then g ← g − (g·g_ref / g_ref·g_ref) g_ref.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import torch
 
 from ..data.windows import memory_windows
 from ..models.dt import dt_loss
 from .base import Method
-from .config import MethodConfig
+from .config import AT_LEAST_1, MethodConfig
 
 
 @dataclass(frozen=True)
 class AGEMConfig(MethodConfig):
-    memory_windows_per_task: int = 500
+    memory_windows_per_task: Annotated[int, AT_LEAST_1] = 500
     """windows of K = 20 steps kept per finished task: 10k transitions, Continual World's A-GEM memory per task"""
 
 

@@ -3,7 +3,9 @@
 A field's docstring (the string literal after it, as in CleanRL's argument dataclasses) says what it
 is and where its default comes from; `field_docs` reads them for `llit-bench methods --show`.
 Overrides are checked against the field types before any work starts: an unknown key or a value of
-the wrong type is a one-line error listing every valid key with its type.
+the wrong type is a one-line error listing every valid key with its type. A field may declare its
+range, `coef: Annotated[float, AT_LEAST_0] = 400.0`; every float must be finite, and a value out of
+range is refused in one line that names the range.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import math
 import textwrap
 import types
 import typing
@@ -19,6 +22,39 @@ from functools import cache
 from typing import Any, ClassVar, Literal, Union
 
 from ..errors import LlitError
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values a number field accepts: lo ≤ x (lo < x if lo_open), and x ≤ hi likewise."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __contains__(self, x: float) -> bool:
+        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
+            return False
+        return self.hi is None or (x < self.hi if self.hi_open else x <= self.hi)
+
+    def __str__(self) -> str:
+        if self.lo is not None and self.hi is not None:
+            return f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+        if self.lo is not None:
+            return f"{'>' if self.lo_open else '≥'} {self.lo:g}"
+        return f"{'<' if self.hi_open else '≤'} {self.hi:g}" if self.hi is not None else "finite"
+
+    def phrase(self) -> str:
+        """What a value must be, for messages: 'a number ≥ 1', 'any finite number'."""
+        return "any finite number" if self.lo is None and self.hi is None else f"a number {self}"
+
+
+AT_LEAST_0 = Range(0)
+AT_LEAST_1 = Range(1)
+POSITIVE = Range(0, lo_open=True)
+UNIT = Range(0, 1)
+"""[0, 1]: a share or a probability"""
 
 
 @dataclass(frozen=True)
@@ -42,6 +78,19 @@ class MethodConfig:
         return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
     @classmethod
+    def field_ranges(cls) -> dict[str, Range]:
+        """Each number field's declared range (`Annotated[..., Range]`); a float without one: any finite value."""
+        hints = typing.get_type_hints(cls, include_extras=True)
+        out = {}
+        for f in dataclasses.fields(cls):
+            declared = [a for a in getattr(hints[f.name], "__metadata__", ()) if isinstance(a, Range)]
+            if declared:
+                out[f.name] = declared[0]
+            elif _number_type(typing.get_type_hints(cls)[f.name]) is float:
+                out[f.name] = Range()
+        return out
+
+    @classmethod
     def describe_fields(cls) -> str:
         """`key (type), …` for error messages."""
         return ", ".join(f"{k} ({type_name(t)})" for k, t in cls.field_types().items()) or "none (this method has no coefficients)"
@@ -49,7 +98,7 @@ class MethodConfig:
     @classmethod
     def from_overrides(cls, overrides: dict[str, Any], method: str) -> MethodConfig:
         """The defaults with `overrides` applied; a one-line LlitError on an unknown key or a wrong type."""
-        types_ = cls.field_types()
+        types_, ranges = cls.field_types(), cls.field_ranges()
         values = {}
         for key, value in overrides.items():
             if key not in types_:
@@ -60,7 +109,25 @@ class MethodConfig:
                 raise LlitError(
                     f"{method}: {key}={value!r}: expected {type_name(types_[key])}; valid keys: {cls.describe_fields()}"
                 ) from None
+            problem = range_problem(values[key], ranges.get(key))
+            if problem:
+                raise LlitError(f"{method}: {key}={value!r} is {problem}; give {key} {ranges[key].phrase()}")
         return cls(**values)
+
+
+def range_problem(value: Any, allowed: Range | None) -> str | None:
+    """Why a number is outside `allowed` (NaN and infinities are outside every range), or None."""
+    if allowed is None or isinstance(value, bool) or not isinstance(value, int | float):
+        return None  # "auto", None, a string: the type check decided
+    if not math.isfinite(value):
+        return "not a finite number"
+    return None if value in allowed else "out of range"
+
+
+def _number_type(tp: Any) -> type | None:
+    """float or int where `tp` is one of them (or an Optional of one), else None."""
+    options = typing.get_args(tp) if typing.get_origin(tp) in (Union, types.UnionType) else (tp,)
+    return next((t for t in options if t in (float, int)), None)
 
 
 def coerce(value: Any, tp: Any) -> Any:

@@ -27,31 +27,32 @@ at a task's end (their `reset_free_params`, an exploration aid for online RL).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import torch
 
 from ..models.dt import configure_optimizer
 from .base import Method
-from .config import MethodConfig
+from .config import AT_LEAST_0, AT_LEAST_1, POSITIVE, UNIT, MethodConfig
 from .unit_masks import UpdateScaling, as_modulation, batch_modulation, mask_width, rows_mask
 
 
 @dataclass(frozen=True)
 class CoTASPConfig(MethodConfig):
-    sparsity: float = 1e-3
+    sparsity: Annotated[float, AT_LEAST_0] = 1e-3
     """lambda of the lasso that sparse-codes a description (scikit-learn's alpha): the authors' dict_configs.alpha 1e-3"""
-    atom_norm: float = 1.0
+    atom_norm: Annotated[float, POSITIVE] = 1.0
     """c, atoms of D are projected to norm ≤ c after each update and at initialisation: the authors' dict_configs.c 1.0"""
-    theta_steps: int = 990
+    theta_steps: Annotated[int, AT_LEAST_1] = 990
     """weight steps of each cycle: the authors' theta_step 990"""
-    alpha_steps: int = 10
+    alpha_steps: Annotated[int, AT_LEAST_0] = 10
     """prompt (alpha) steps of each cycle: the authors' alpha_step 10"""
     update_dict: bool = True
     """update D when a task ends (False: Table 2's "D frozen")"""
     update_alpha: bool = True
     """optimise alpha during a task (False: Table 2's "alpha frozen", alpha stays the sparse code)"""
-    lazy_dict_share: float = 1.0
+    lazy_dict_share: Annotated[float, UNIT] = 1.0
     """D updates when tasks of the first this share of the sequence end (0.5: "lazily update D"); 1: always"""
 
 
@@ -229,7 +230,7 @@ class CoTASPBothFrozenConfig(CoTASPConfig):
 
 @dataclass(frozen=True)
 class CoTASPLazyDictConfig(CoTASPConfig):
-    lazy_dict_share: float = 0.5
+    lazy_dict_share: Annotated[float, UNIT] = 0.5
     """D updates only on the first half of the sequence ("lazily update D", meaningful on cw20)"""
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import torch
@@ -28,16 +29,16 @@ import torch
 from ..data.windows import concat_batches, memory_windows, sample_windows
 from ..models.dt import dt_loss, predicted_actions
 from .base import Method
-from .config import MethodConfig
+from .config import AT_LEAST_1, UNIT, MethodConfig
 
 
 @dataclass(frozen=True)
 class ERConfig(MethodConfig):
-    memory_windows_per_task: int = 500
+    memory_windows_per_task: Annotated[int, AT_LEAST_1] = 500
     """window starts kept per finished task: 10k transitions at K = 20, Continual World's reservoir size per task (as A-GEM here)"""
     perfect_memory: bool = False
     """keep every step of every finished task (Continual World's "perfect memory") instead of the reservoir"""
-    replay_fraction: float = 0.5
+    replay_fraction: Annotated[float, UNIT] = 0.5
     """share of each batch drawn from the memory once a task has finished: Continual World's half"""
 
     def __post_init__(self):

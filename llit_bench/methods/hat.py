@@ -16,27 +16,27 @@ the cumulative mask of everything trained so far, as PackNet here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import torch
 
 from ..models.dt import configure_optimizer
 from .base import Method
-from .config import MethodConfig
+from .config import AT_LEAST_0, AT_LEAST_1, POSITIVE, MethodConfig
 from .unit_masks import UpdateScaling, as_modulation, batch_modulation, mask_width, rows_mask
 
 
 @dataclass(frozen=True)
 class HATConfig(MethodConfig):
-    s_max: float = 400.0
+    s_max: Annotated[float, POSITIVE] = 400.0
     """the largest slope of the gate, reached at the end of each annealing pass and at evaluation: Serrà et al. 2018's 400"""
-    capacity: float = 0.75
+    capacity: Annotated[float, AT_LEAST_0] = 0.75
     """c, weight of the capacity regulariser: Serrà et al. 2018's 0.75"""
-    anneal_steps: int | Literal["auto"] = "auto"
+    anneal_steps: Annotated[int | Literal["auto"], AT_LEAST_1] = "auto"
     """steps of one annealing pass; auto: one pass through the task's windows (len(data) / batch size), HAT's epoch"""
-    clamp_embedding: float = 6.0
+    clamp_embedding: Annotated[float, POSITIVE] = 6.0
     """embeddings are clamped to ±this after each step: Serrà et al. 2018's thres_emb 6"""
-    clamp_cosh: float = 50.0
+    clamp_cosh: Annotated[float, POSITIVE] = 50.0
     """s·e is clamped to ±this inside the gradient compensation's cosh: Serrà et al. 2018's thres_cosh 50"""
 
 

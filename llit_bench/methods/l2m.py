@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -35,7 +35,7 @@ from ..models.pool import LoRAPool, ModulationPool, state_query
 from ..tasks import PRETRAINING_SETS
 from .backbones import SHIPPED, load_backbone, run_record, shipped_path
 from .base import Method
-from .config import MethodConfig
+from .config import AT_LEAST_0, AT_LEAST_1, POSITIVE, MethodConfig
 from .pretrain import pretrain_backbone
 
 SHARED = 0.01
@@ -45,9 +45,9 @@ diagnostics, `protocol/routing.py`; llit's own-key selection)"""
 
 @dataclass(frozen=True)
 class L2MConfig(MethodConfig):
-    pool_size: int = 30
+    pool_size: Annotated[int, AT_LEAST_1] = 30
     """M, keys (and modulator sets) in the pool: L2M's 30 (Schmied et al. 2023)"""
-    pull: float = 0.5
+    pull: Annotated[float, AT_LEAST_0] = 0.5
     """weight of the pull term that moves selected keys towards their queries: L2P's and L2M's 0.5"""
     backbone: Literal["auto", "first-task", "pretrain", "shipped"] = "auto"
     """what the frozen backbone is (module docstring); auto: the shipped one where the sequence's pre-training set has one"""
@@ -55,15 +55,15 @@ class L2MConfig(MethodConfig):
     """backbone=shipped: this file (a .pt with its .json record beside it) in place of the shipped one"""
     pretrain_sequence: str | None = "auto"
     """the pre-training set; auto: the sequence's declared one (`tasks.PRETRAINING_SETS`: cw10, cw20 → mt40, as L2M pre-trains on MT40)"""
-    pretrain_steps: int = 5000
+    pretrain_steps: Annotated[int, AT_LEAST_1] = 5000
     """gradient steps of pre-training (backbone=pretrain; a shipped backbone's are in its record); L2M pre-trains for 1M"""
-    pool_lr_scale: float = 10.0
+    pool_lr_scale: Annotated[float, POSITIVE] = 10.0
     """the pool's learning rate over the DT's: L2M's 10× (1e-3 against 1e-4 for fine-tuning in its Meta-World configs)"""
     adapter: Literal["ia3", "lora"] = "lora"
     """what each key owns: LoRA adapters on q, v and the first MLP layer (L2M's continual CW10 run's `l2m_lora`), or (IA)^3
     vectors (ml-jku/L2M's `L2MIA3`). LoRA by measurement: on three single cw10 tasks it reached 0.57–0.59 mean late success against
     (IA)^3's 0.28–0.41 and finetune's 0.56, one seed (benchmarks/results/backbone_sizing.json); results before it ran ia3"""
-    lora_rank: int = 8
+    lora_rank: Annotated[int, AT_LEAST_1] = 8
     """rank of each LoRA adapter (adapter=lora): L2M's `l2m_lora` rank 8"""
 
     RECORD_DEFAULTS: ClassVar[dict[str, Any]] = {"adapter": "ia3"}  # every result before the LoRA default ran (IA)^3

@@ -12,19 +12,20 @@ Task-agnostic: nothing about the task reaches the policy at evaluation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from ..models.pool import PromptPool
+from .config import AT_LEAST_1
 from .l2m import L2M, L2MConfig
 
 
 @dataclass(frozen=True)
 class L2PConfig(L2MConfig):
-    pool_size: int = 10
+    pool_size: Annotated[int, AT_LEAST_1] = 10
     """M, keys (and prompts) in the pool: L2P's 10 (Wang et al. 2022)"""
-    prompt_length: int = 5
+    prompt_length: Annotated[int, AT_LEAST_1] = 5
     """Lp, tokens each key owns: L2P's 5"""
-    top_n: int = 5
+    top_n: Annotated[int, AT_LEAST_1] = 5
     """N, keys each window selects: L2P's 5"""
     adapter: Literal["prompt"] = "prompt"
     """what each key owns: prompt tokens prepended to the window (L2P's only kind)"""

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from ..models.arm import AuxiliaryRewardModel, PotentialShaping, spearman
 from ..models.pool import state_query
 from ..tasks import get_sequence, get_task
+from .config import AT_LEAST_0, AT_LEAST_1, POSITIVE
 from .l2m import L2M, SHARED, L2MConfig
 
 HELD_OUT = 0.1  # share of each dataset's episodes the ARM never trains on
@@ -52,19 +53,19 @@ class LLITConfig(L2MConfig):
     """where content and tips come from: the embedded SmolLM2 (cached), an OpenAI-compatible server, or the human-written text"""
     query_language: bool = True
     """append the content embedding e_tn to the pool's query (Eq. 4 with language)"""
-    alpha: float = 1.0
+    alpha: Annotated[float, AT_LEAST_0] = 1.0
     """weight of e_tn against the unit state query in the pool's query; 1: equal norms (no source gives one)"""
     arm: bool = True
     """train the auxiliary reward model (Eq. 3) and shape returns-to-go with it"""
-    lam: float = 0.1
+    lam: Annotated[float, AT_LEAST_0] = 0.1
     """λ of the potential shaping r' = r + λ (R_a(s') − R_a(s)); the seed paper states none, 0.1 keeps shaping below the scaled return"""
-    arm_steps: int = 300
+    arm_steps: Annotated[int, AT_LEAST_0] = 300
     """ARM gradient steps at the start of each task; sized to this CPU"""
-    arm_batch: int = 128
+    arm_batch: Annotated[int, AT_LEAST_1] = 128
     """states per ARM gradient step"""
-    arm_lr: float = 1e-3
+    arm_lr: Annotated[float, POSITIVE] = 1e-3
     """ARM AdamW learning rate (the DT literature's 1e-3 scale for small transformers)"""
-    arm_memory: int = 0
+    arm_memory: Annotated[int, AT_LEAST_0] = 0
     """training states (with returns-to-go) kept per earlier task for the ARM to replay; 0: none"""
     own_keys: bool = False
     """at evaluation, select only among the keys the evaluated task trained on (≥ 1 % of its batches). On
@@ -76,7 +77,7 @@ class LLITConfig(L2MConfig):
 class LLITNoARMConfig(LLITConfig):
     arm: bool = False
     """no ARM: the ablation of the auxiliary reward"""
-    lam: float = 0.0
+    lam: Annotated[float, AT_LEAST_0] = 0.0
     """no shaping"""
 
 

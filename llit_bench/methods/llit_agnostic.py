@@ -29,7 +29,7 @@ each task's data are inferred as each seen task (a lower bound: episodes accumul
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -38,6 +38,7 @@ import torch.nn.functional as F
 from ..data.windows import sample_windows
 from ..models.arm import PotentialShaping
 from ..models.pool import state_query
+from .config import AT_LEAST_0, Range
 from .l2m import L2M
 from .llit import LLITConfig, LLITDescriptor
 
@@ -50,7 +51,7 @@ SHRINK = 0.1
 
 @dataclass(frozen=True)
 class LLITAgnosticConfig(LLITConfig):
-    prototype_windows: int = 1024
+    prototype_windows: Annotated[int, Range(2)] = 1024
     """windows of a task's dataset its query prototype is fitted on (2d floats kept per task, d² more for `full`)"""
     own_keys: bool = True
     """at evaluation, select only among the keys the inferred task trained on (≥ 1 % of its batches)"""
@@ -213,7 +214,7 @@ class L2MInferConfig(LLITAgnosticConfig):
     """L2M's state-only query, in training and at evaluation"""
     arm: bool = False
     """no auxiliary reward model: no language anywhere"""
-    lam: float = 0.0
+    lam: Annotated[float, AT_LEAST_0] = 0.0
     """no shaping"""
 
     RECORD_DEFAULTS: ClassVar[dict[str, Any]] = {}  # made after every default it has: its records carry them all

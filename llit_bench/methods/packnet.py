@@ -11,16 +11,17 @@ first task only (Continual World). At evaluation, task i uses the entries owned 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import torch
 
 from .base import Method
-from .config import MethodConfig
+from .config import MethodConfig, Range
 
 
 @dataclass(frozen=True)
 class PackNetConfig(MethodConfig):
-    prune_at: float = 0.9
+    prune_at: Annotated[float, Range(0, 1, hi_open=True)] = 0.9
     """share of a task's budget after which it prunes and retrains (Continual World: 90 % train, 10 % retrain)"""
 
 

@@ -11,31 +11,32 @@ After each task the parameters θ* and an importance Ω are stored; later tasks 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import torch
 
 from ..models.dt import dt_loss
 from .base import Method
-from .config import MethodConfig
+from .config import AT_LEAST_0, AT_LEAST_1, MethodConfig
 
 
 @dataclass(frozen=True)
 class L2Config(MethodConfig):
-    coef: float = 4000.0
+    coef: Annotated[float, AT_LEAST_0] = 4000.0
     """λ. No DT precedent exists for L2; Continual World's ratio to EWC (10×) applied to L2M's EWC λ = 400"""
-    importance_batches: int = 10
+    importance_batches: Annotated[int, AT_LEAST_1] = 10
     """batches the importance Ω is averaged over after each task (L2M's EWC for DT uses 10)"""
 
 
 @dataclass(frozen=True)
 class EWCConfig(L2Config):
-    coef: float = 400.0
+    coef: Annotated[float, AT_LEAST_0] = 400.0
     """λ: L2M's value for a Decision Transformer (Schmied et al. 2023)"""
 
 
 @dataclass(frozen=True)
 class MASConfig(L2Config):
-    coef: float = 400.0
+    coef: Annotated[float, AT_LEAST_0] = 400.0
     """λ. No DT precedent exists for MAS; Continual World's ratio to EWC (1×) applied to L2M's EWC λ = 400"""
 
 

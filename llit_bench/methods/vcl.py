@@ -17,6 +17,7 @@ VCL with a head per task).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import torch
 import torch.nn as nn
@@ -24,12 +25,12 @@ import torch.nn.functional as F
 
 from ..models.dt import configure_optimizer
 from .base import Method
-from .config import MethodConfig
+from .config import AT_LEAST_0, MethodConfig
 
 
 @dataclass(frozen=True)
 class VCLConfig(MethodConfig):
-    coef: float = 1.0
+    coef: Annotated[float, AT_LEAST_0] = 1.0
     """weight of the KL term (a sum over all parameters): Continual World's cl_reg_coef 1.0 for VCL"""
     first_task_kl: bool = False
     """also pull the first task's posterior towards N(0, 1): Continual World's vcl_first_task_kl False"""
