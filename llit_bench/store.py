@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import LlitError
+from .jsonfile import read_json
 from .provenance import atomic_write_text, sha256_file
 from .tasks import TaskCard, get_sequence
 from .tasks.sequences import manifest_name
@@ -102,7 +103,12 @@ def manifest_path(sequence: str, manifest_dir: str | os.PathLike = DEFAULT_MANIF
 
 def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
-    manifest = json.loads(path.read_text())
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found")
+    try:
+        manifest = read_json(path, "dataset manifest")
+    except LlitError as e:  # the callers' contract: an unreadable manifest is a ValueError
+        raise ValueError(str(e)) from None
     if not isinstance(manifest, dict) or manifest.get("manifest_version") != MANIFEST_VERSION or "datasets" not in manifest:
         raise ValueError(f"{path} is not an llit-bench manifest (version {MANIFEST_VERSION})")
     return manifest

@@ -9,7 +9,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "llit_bench"
 
 # lowest first; a unit may import from its own layer or below, never above
 LAYERS = [
-    {"__init__", "errors", "numerics", "provenance", "device"},
+    {"__init__", "errors", "jsonfile", "numerics", "provenance", "device"},
     {"tasks", "envs", "models", "experts", "store"},
     {"data", "collect", "language"},
     {"eval", "methods"},

@@ -4,6 +4,7 @@ problem, no traceback, and no file written outside the run's own folder."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -62,6 +63,11 @@ def _bad_files(tmp: Path) -> dict[str, Path]:
     files["not_json"].write_text("{nope")
     files["a_file"] = tmp / "a-file"
     files["a_file"].write_text("x")
+    files["fifo"] = tmp / "fifo.json"
+    os.mkfifo(files["fifo"])  # opening it would block until a writer came
+    files["backbone"] = tmp / "bb.pt"
+    files["backbone"].write_bytes(b"not torch")
+    (tmp / "bb.json").write_text('{"sha256": "ab')  # a truncated record beside it
     return files
 
 
@@ -134,6 +140,13 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
         ),
         (["leaderboard", "validate", str(tmp_path / "nothing.json")], "cannot read"),
         (["leaderboard", "validate", str(f["truncated"])], "not valid JSON"),
+        (["leaderboard", "validate", "/dev/zero"], "/dev/zero: not a regular file"),
+        (["leaderboard", "validate", str(f["fifo"])], "fifo.json: not a regular file"),
+        (["datasets", "verify", str(f["fifo"])], "not a regular file"),
+        (
+            [*run, "--method", "l2m", "--set", "backbone=shipped", "--set", f"backbone_file={f['backbone']}"],
+            "bb.json: not valid JSON (truncated or edited?)",
+        ),
         (["leaderboard", "validate", str(f["deep"])], "nested more than"),
         (["leaderboard", "validate", str(f["spec"])], "protocol.spec.threshold"),
         (["leaderboard", "validate", str(f["odd"])], "is not a success rate of 1 episode (a multiple of 1/1"),

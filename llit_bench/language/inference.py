@@ -30,6 +30,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import LlitError
+from ..jsonfile import read_json
 from ..provenance import atomic_write_text
 from ..tasks import TaskCard, get_task
 from .backends import LOCAL_MODEL, MAX_NEW_TOKENS, Backend, make_backend
@@ -145,7 +146,10 @@ def read_cache(path: Path) -> dict:
     if not path.exists():
         return {}
     try:
-        data = json.loads(path.read_text())
+        data = read_json(path, "language cache")
+    except LlitError as e:
+        raise LlitError(f"{e}; delete it (or `git checkout` the shipped one) and rerun") from None
+    try:
         entries = data["entries"]
         if data.get("schema_version") != CACHE_SCHEMA_VERSION or not isinstance(entries, dict):
             raise ValueError("schema")

@@ -1,7 +1,7 @@
 """Validation of results and submissions: every problem found, one line each, naming the field.
 
 Every check is against a source of truth, never against what the submission says about itself:
-- the JSON parses, within MAX_JSON_BYTES and MAX_DEPTH, and follows the JSON Schema
+- the JSON parses, within `jsonfile`'s byte and depth caps, and follows the JSON Schema
   (`schemas/*.schema.json`, versioned);
 - the protocol file (`protocol/files/<id>.json`): the id and version are known, the sequence is one
   it allows, the seed is one of its seeds, the recorded spec equals the file's, the step axis is
@@ -25,6 +25,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import LlitError
+from ..jsonfile import read_json as _read_json
 from ..protocol.metrics import compute_metrics, p_standard_error
 from ..protocol.result import Result, canonical_name
 from ..protocol.schedule import schedule_of
@@ -34,8 +35,6 @@ from ..tasks import get_sequence, get_task
 
 MIN_SEEDS = 3
 TOLERANCE = 1e-6  # recomputed metrics must match to rounding
-MAX_JSON_BYTES = 64 << 20  # a cw10 submission of three seeds is about 1 MB
-MAX_DEPTH = 32  # a result nests about 8 deep
 
 
 def schema(name: str) -> dict:
@@ -43,34 +42,8 @@ def schema(name: str) -> dict:
 
 
 def read_json(path: Path) -> dict:
-    """A JSON file read with a size cap and a depth limit; one-line errors."""
-    path = Path(path)
-    try:
-        if path.stat().st_size > MAX_JSON_BYTES:
-            raise LlitError(f"{path}: {path.stat().st_size} bytes, more than the {MAX_JSON_BYTES} a result or submission may have")
-        doc = json.loads(path.read_bytes())
-    except OSError as e:
-        raise LlitError(f"{path}: cannot read ({e.strerror or e.__class__.__name__})") from None
-    except RecursionError:
-        raise LlitError(f"{path}: JSON nested more than {MAX_DEPTH} deep; not a result or submission") from None
-    except ValueError as e:
-        raise LlitError(f"{path}: not valid JSON (truncated or edited?): {e}") from None
-    if _depth(doc) > MAX_DEPTH:
-        raise LlitError(f"{path}: JSON nested more than {MAX_DEPTH} deep; not a result or submission")
-    return doc
-
-
-def _depth(doc) -> int:
-    """Nesting depth, without recursion."""
-    deepest, stack = 0, [(doc, 1)]
-    while stack:
-        node, d = stack.pop()
-        deepest = max(deepest, d)
-        if d > MAX_DEPTH:
-            break
-        children = node.values() if isinstance(node, dict) else node if isinstance(node, list) else ()
-        stack.extend((c, d + 1) for c in children if isinstance(c, (dict, list)))
-    return deepest
+    """A result, submission or record file: `jsonfile.read_json`'s caps, one-line errors."""
+    return _read_json(path, "result or submission")
 
 
 def _schema_problems(doc: dict, name: str) -> list[str]:

@@ -29,6 +29,7 @@ import torch
 
 from ..data.loading import TaskData
 from ..errors import LlitError
+from ..jsonfile import read_json
 from ..provenance import atomic_torch_save, atomic_write_text, git_revision, hardware, package_versions, state_sha256
 from .context import RunContext
 from .pretrain import backbone_inputs, backbone_key, norm_sha256
@@ -91,7 +92,7 @@ def _read_backbone(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]
             f"backbone {path}: {'weights' if not path.exists() else 'record ' + meta.name} missing; "
             f"build it with `llit-bench backbone build {path.stem}` or pass --set backbone=pretrain"
         )
-    record = json.loads(meta.read_text())
+    record = read_json(meta, "backbone record")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # truncated or not a torch file
