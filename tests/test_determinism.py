@@ -142,14 +142,18 @@ def test_pool_adapter_gradient_is_ordered_where_fancy_indexing_races():
 
 
 DEMO_RUN = """
-import json, sys, torch
+import dataclasses, json, sys, torch
 from llit_bench.protocol import RunConfig, Stopped, run
+from llit_bench.protocol.spec import load_protocol
 from llit_bench.provenance import state_sha256
 
 if __name__ == "__main__":  # the evaluation's env workers are spawned
+    # the demo protocol's batch, context and statistics; a shorter schedule: 60 steps a task, evaluated
+    # every 30 on 4 goals of horizon 100, stopped after task 1's first evaluation
+    proto = dataclasses.replace(load_protocol("demo"), steps_per_task=60, eval_every=30, eval_episodes=4, horizon=100)
     cfg = RunConfig(method="llit", sequence="smoke", protocol="demo", out=sys.argv[1], root=sys.argv[2], manifest_dir=sys.argv[3],
-                    progress=False, extra={"arm_steps": 20}, max_steps=100)
-    stopped = run(cfg)
+                    progress=False, extra={"arm_steps": 20}, max_steps=90)
+    stopped = run(cfg, proto)
     assert isinstance(stopped, Stopped)
     ckpt = torch.load(stopped.checkpoint, weights_only=False)
     progress, state = ckpt["progress"], ckpt["method"]
@@ -160,8 +164,9 @@ if __name__ == "__main__":  # the evaluation's env workers are spawned
 
 @pytest.mark.slow
 def test_demo_run_is_the_same_beside_a_cpu_bound_process(smoke_datasets, tmp_path):
-    """The README's demo configuration (llit, demo protocol, default threads) up to its first evaluation
-    (its checkpoint), twice: once as it is, once beside a process that keeps a core busy."""
+    """The README's demo configuration (llit, the demo protocol's batch of 64, default threads) on a
+    shorter schedule into its second task, twice: once as it is, once beside a process that keeps a
+    core busy. Every return of every evaluation, the model and the pool must be the same."""
     root, manifest = smoke_datasets
     env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}  # the default threads, as a user runs it
     env["MINARI_DATASETS_PATH"] = str(root)
@@ -187,5 +192,5 @@ def test_demo_run_is_the_same_beside_a_cpu_bound_process(smoke_datasets, tmp_pat
         hog.kill()
         hog.wait()
     assert alone["threads"] == loaded["threads"] >= 2 or os.cpu_count() == 1
-    assert alone["returns"] and alone["returns"] == loaded["returns"]
+    assert len(alone["returns"]) == 3 and alone["returns"] == loaded["returns"]  # steps 30, 60 and 90
     assert alone == loaded

@@ -178,7 +178,7 @@ def test_cache_serves_refuses_tampering_and_names_the_ways_out(server, tmp_path)
     with pytest.raises(LlitError, match=rf"the entry '{re.escape(key)}' is malformed"):
         task_language(HAMMER, "task", "openai", cache=cache, backend_kwargs=kw)
     cache.write_text('{"schema_version": 1, "entries": {')
-    with pytest.raises(LlitError, match=f"{cache}.*does not parse"):
+    with pytest.raises(LlitError, match=f"^{cache}: not valid JSON .*; delete it .*and rerun$"):
         task_language(HAMMER, "task", "openai", cache=cache, backend_kwargs=kw)
 
 

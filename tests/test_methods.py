@@ -769,7 +769,7 @@ def test_lora_pool_starts_as_identity_and_adapts_only_selected_keys(setup):
     from llit_bench.models.dt import low_rank
     from llit_bench.models.pool import LoRAPool
 
-    with pytest.raises(LlitError, match="l2m: lora_rank=0: expected at least 1"):
+    with pytest.raises(LlitError, match="l2m: lora_rank=0 is out of range; give lora_rank a number ≥ 1"):
         setup[1]("l2m", adapter="lora", lora_rank=0)
     datas, make = setup
     m = make("l2m", dropout=0.0, backbone="first-task", adapter="lora", lora_rank=4, pool_size=5)

@@ -68,10 +68,6 @@ class L2MConfig(MethodConfig):
 
     RECORD_DEFAULTS: ClassVar[dict[str, Any]] = {"adapter": "ia3"}  # every result before the LoRA default ran (IA)^3
 
-    def __post_init__(self):
-        if self.lora_rank < 1:
-            raise LlitError(f"l2m: lora_rank={self.lora_rank}: expected at least 1")
-
     def resolve(self, sequence: str) -> L2MConfig:
         declared = PRETRAINING_SETS.get(sequence)
         seq = declared if self.pretrain_sequence == "auto" else self.pretrain_sequence
