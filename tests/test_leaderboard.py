@@ -12,6 +12,7 @@ import pytest
 from llit_bench.errors import LlitError
 from llit_bench.grid import GridConfig, grid_table, run_grid
 from llit_bench.leaderboard import build, run_sha256, submission_problems, validate_file, verify
+from llit_bench.leaderboard.validate import result_problems
 from llit_bench.protocol import compute_metrics
 
 from .conftest import run_cli
@@ -69,6 +70,9 @@ def test_valid_submission_passes_and_edits_are_named(submission, tmp_path):
     assert any(
         p.startswith("runs[2].protocol.version: 0, but protocol smoke is version") for p in submission_problems(old_proto, manifests)
     )
+    relabelled = copy.deepcopy(sub["runs"][0])  # seed 0's run, labelled seed 1
+    relabelled["seed"] = 1
+    assert result_problems(relabelled, manifests) == ["seed: 1, but run_config.seed says the run ran seed 0"]
     mixed = copy.deepcopy(sub)
     mixed["runs"][1]["method"]["config"]["train"]["lr"] = 1e-3
     mixed["runs"][2]["run_config"]["extra"] = {"coef": 1.0}

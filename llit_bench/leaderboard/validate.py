@@ -85,6 +85,9 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
         return out + [f"{where}sequence.tasks: not the registry's tasks of {r.sequence.name} ({', '.join(tasks)})"]
     if r.seed not in proto.seeds:
         out.append(f"{where}seed: {r.seed} is not one of protocol {proto.id}'s seeds {list(proto.seeds)}")
+    ran = (r.run_config or {}).get("seed")
+    if ran is not None and ran != r.seed:  # the seed the run was configured with is the one it ran
+        out.append(f"{where}seed: {r.seed}, but run_config.seed says the run ran seed {ran!r}")
     steps, counts = schedule_of(proto, tasks)
     if sm.steps != steps:
         return out + [
