@@ -1,0 +1,82 @@
+"""Trace one run's state, step by step, to find where two runs of one seed part.
+
+    python analysis/determinism_trace.py OUT TRACE [--method llit] [--protocol smoke]
+
+writes one line per hook (sequence set-up, ARM training, task start, every gradient step,
+every evaluation) with a short sha256 of the model, the pool and the evaluation returns. Run it
+twice, once beside a CPU-bound process (`python -c "while True: pass" &`), and `diff` the traces:
+the first differing line names the step and the part. Backs analysis/results/determinism.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib
+import sys
+
+import numpy as np
+import torch
+
+from llit_bench.methods.base import Method
+from llit_bench.protocol.run import RunConfig
+
+runmod = importlib.import_module("llit_bench.protocol.run")
+
+
+def short_hash(x) -> str:
+    """12 hex digits of sha256 over a module's state, a dict, a tensor or an array (raw bytes)."""
+    h = hashlib.sha256()
+    if isinstance(x, torch.nn.Module):
+        x = x.state_dict()
+    if isinstance(x, dict):
+        for k in sorted(x):
+            h.update(k.encode() + short_hash(x[k]).encode())
+    elif isinstance(x, torch.Tensor):
+        h.update(x.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+    elif isinstance(x, np.ndarray):
+        h.update(np.ascontiguousarray(x).tobytes())
+    else:
+        h.update(repr(x).encode())
+    return h.hexdigest()[:12]
+
+
+def trace(cfg: RunConfig, out) -> None:
+    def line(tag: str, **kv) -> None:
+        out.write(tag + " " + " ".join(f"{k}={v}" for k, v in kv.items()) + "\n")
+        out.flush()
+
+    step = Method.train_step
+
+    def traced_step(self):
+        loss = step(self)
+        pool = short_hash(self.pool) if hasattr(self, "pool") else "-"
+        line("step", task=self.task, s=self.steps_in_task, loss=float(loss).hex(), model=short_hash(self.model), pool=pool)
+        return loss
+
+    evaluate = runmod.evaluate
+
+    def traced_evaluate(*a, **k):
+        res = evaluate(*a, **k)
+        line("eval", returns=short_hash(res.episode_return), success=short_hash(res.episode_success))
+        return res
+
+    Method.train_step, runmod.evaluate = traced_step, traced_evaluate
+    runmod.run(cfg)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("out", help="the run's output folder (a fresh one: the run does not resume)")
+    p.add_argument("trace", help="the trace file to write")
+    p.add_argument("--method", default="llit")
+    p.add_argument("--sequence", default="smoke")
+    p.add_argument("--protocol", default="smoke")
+    a = p.parse_args()
+    cfg = RunConfig(method=a.method, sequence=a.sequence, protocol=a.protocol, out=a.out, progress=False, resume=False)
+    with open(a.trace, "w") as f:
+        trace(cfg, f)
+
+
+if __name__ == "__main__":  # the evaluation's env workers are spawned
+    sys.exit(main())
