@@ -11,34 +11,19 @@ the first differing line names the step and the part. Backs analysis/results/det
 from __future__ import annotations
 
 import argparse
-import hashlib
 import importlib
 import sys
 
-import numpy as np
-import torch
-
 from llit_bench.methods.base import Method
 from llit_bench.protocol.run import RunConfig
+from llit_bench.provenance import nested_sha256
 
 runmod = importlib.import_module("llit_bench.protocol.run")
 
 
 def short_hash(x) -> str:
-    """12 hex digits of sha256 over a module's state, a dict, a tensor or an array (raw bytes)."""
-    h = hashlib.sha256()
-    if isinstance(x, torch.nn.Module):
-        x = x.state_dict()
-    if isinstance(x, dict):
-        for k in sorted(x):
-            h.update(k.encode() + short_hash(x[k]).encode())
-    elif isinstance(x, torch.Tensor):
-        h.update(x.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
-    elif isinstance(x, np.ndarray):
-        h.update(np.ascontiguousarray(x).tobytes())
-    else:
-        h.update(repr(x).encode())
-    return h.hexdigest()[:12]
+    """12 hex digits of `provenance.nested_sha256`: a module's state, a dict, a tensor or an array."""
+    return nested_sha256(x)[:12]
 
 
 def trace(cfg: RunConfig, out) -> None:

@@ -103,6 +103,35 @@ def state_sha256(state: dict) -> str:
     return h.hexdigest()
 
 
+def nested_sha256(obj: Any) -> str:
+    """Hex sha256 of nested dicts (in key order), lists, tensors, arrays and plain values: every tensor's
+    and array's raw bytes, so two objects hash alike only where they are equal bit for bit."""
+    import numpy as np
+    import torch
+
+    h = hashlib.sha256()
+    stack = [obj]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, torch.nn.Module):
+            x = x.state_dict()
+        if isinstance(x, dict):
+            keys = sorted(x, key=str)
+            h.update(repr(keys).encode())
+            stack.extend(x[k] for k in reversed(keys))
+        elif isinstance(x, list | tuple):
+            h.update(f"[{len(x)}".encode())
+            stack.extend(reversed(x))
+        elif isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous()
+            h.update(f"{t.dtype}:{tuple(t.shape)}".encode() + t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        elif isinstance(x, np.ndarray):
+            h.update(f"{x.dtype}:{x.shape}".encode() + np.ascontiguousarray(x).tobytes())
+        else:
+            h.update(repr(x).encode())
+    return h.hexdigest()
+
+
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     """Hex sha256 of a file's bytes."""
     h = hashlib.sha256()

@@ -39,6 +39,17 @@ def assert_same_run(twin: Result, alone: Result) -> None:
     }
 
 
+def train_sequence(m, datas, steps):
+    """Every task of `datas` in turn, `steps` gradient steps each, as the protocol calls a method."""
+    m.begin_sequence(datas)
+    for t, d in enumerate(datas):
+        m.begin_task(t, d, steps)
+        for _ in range(steps):
+            m.train_step()
+        m.end_task(t, d)
+    return m
+
+
 def pytest_collection_modifyitems(config, items):
     """Tests marked `cuda` skip where torch sees no GPU, so CI stays green on a CPU machine."""
     import torch

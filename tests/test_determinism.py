@@ -12,21 +12,22 @@ training under it equals its training without it runs no kernel of that kind.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import subprocess
 import sys
 from contextlib import contextmanager
 
-import numpy as np
 import pytest
 import torch
 
 from llit_bench.data import SequenceDims, StateNormalizer, load_task_data
 from llit_bench.methods import METHODS, RunContext, TrainConfig, build_method, method_class
 from llit_bench.models import DTConfig
+from llit_bench.provenance import nested_sha256
 from llit_bench.tasks import get_task
+
+from .conftest import train_sequence
 
 SHORT_SETUP = {"arm_steps": 2, "prototype_windows": 64, "importance_batches": 1}
 """coefficients that only shorten set-up work (ARM steps, prototype windows, importance batches), where a method has them"""
@@ -76,34 +77,8 @@ def _train_fingerprint(name: str, datas, steps: int = 2) -> str:
     norm = StateNormalizer.fit(datas[0].observations, 39)
     model = DTConfig(39, 4, n_layer=1, max_timestep=200)
     ctx = RunContext(TrainConfig(batch_size=16, amp="off"), model, dims, norm, seed=0, sequence="smoke", n_tasks=2)
-    m = build_method(name, _short_setup(name), ctx)
-    m.begin_sequence(datas)
-    for t, d in enumerate(datas):
-        m.begin_task(t, d, steps)
-        for _ in range(steps):
-            m.train_step()
-        m.end_task(t, d)
-    return _fingerprint({"model": m.model.state_dict(), "extra": m.extra_state(), "optimizer": m.optimizer.state_dict()})
-
-
-def _fingerprint(x, h=None) -> str:
-    """sha256 of nested dicts, lists, tensors, arrays and plain values: bytes of every tensor and array."""
-    top = h is None
-    h = h or hashlib.sha256()
-    if isinstance(x, dict):
-        for k in sorted(x, key=str):
-            h.update(repr(k).encode())
-            _fingerprint(x[k], h)
-    elif isinstance(x, list | tuple):
-        for v in x:
-            _fingerprint(v, h)
-    elif isinstance(x, torch.Tensor):
-        h.update(x.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
-    elif isinstance(x, np.ndarray):
-        h.update(np.ascontiguousarray(x).tobytes())
-    else:
-        h.update(repr(x).encode())
-    return h.hexdigest() if top else ""
+    m = train_sequence(build_method(name, _short_setup(name), ctx), datas, steps)
+    return nested_sha256({"model": m.model.state_dict(), "extra": m.extra_state(), "optimizer": m.optimizer.state_dict()})
 
 
 @pytest.mark.parametrize("name", sorted(set(METHODS) - ABLATIONS))

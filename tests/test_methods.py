@@ -15,6 +15,8 @@ from llit_bench.models import DTConfig
 from llit_bench.provenance import state_sha256
 from llit_bench.tasks import get_task
 
+from .conftest import train_sequence
+
 
 @pytest.fixture
 def setup(smoke_datasets, monkeypatch):
@@ -35,17 +37,6 @@ def setup(smoke_datasets, monkeypatch):
         return build_method(name, extra, ctx)
 
     return datas, make
-
-
-def train_sequence(m, datas, steps):
-    """Every task of `datas` in turn, `steps` gradient steps each, as the protocol calls a method."""
-    m.begin_sequence(datas)
-    for t, d in enumerate(datas):
-        m.begin_task(t, d, steps)
-        for _ in range(steps):
-            m.train_step()
-        m.end_task(t, d)
-    return m
 
 
 @pytest.mark.parametrize("name", ["l2", "ewc", "mas"])
