@@ -36,9 +36,9 @@ def test_shaping_scores_each_state_once_and_equals_the_two_call_form():
             live = [0, 2, 3]  # two episodes ended: their rows stop asking
         got = once(states[live, t], states[live, t + 1], k[live], live)
         want = 0.1 * (phi(states[live, t + 1], k[live]) - phi(states[live, t], k[live]))
-        assert torch.allclose(got, want, atol=1e-6)
-    # the first step scores s_0 and s_1; every later one only s_t+1, of the rows still live
-    assert scored == [N, N, N, N, 3, 3]
+        assert torch.equal(got, want)  # bit for bit: a reused Φ was computed in the batch a fresh one would be
+    # t = 0 scores s_0 and s_1, t = 1, 2 only s_t+1; t = 3 (two rows fewer) both again, t = 4 one
+    assert scored == [N, N, N, N, 3, 3, 3]
 
 
 def test_shaping_recomputes_where_the_state_or_task_is_not_the_kept_one():
@@ -51,9 +51,9 @@ def test_shaping_recomputes_where_the_state_or_task_is_not_the_kept_one():
     # a new round at t = 0 whose rows reuse the numbers 0 and 1 but not the states: nothing is reused
     fresh = torch.randn(2, 6, generator=g)
     got = once(fresh, s2, k, [0, 1])
-    assert torch.allclose(got, phi(s2, k) - phi(fresh, k), atol=1e-6)
-    # the inferred task changed for row 1: its Φ(s_t) is taken under the new task
+    assert torch.equal(got, phi(s2, k) - phi(fresh, k))
+    # the inferred task changed for row 1: Φ(s_t) is taken under the new task
     got = once(s2, s1, torch.tensor([0, 0]), [0, 1])
-    assert torch.allclose(got, phi(s1, torch.tensor([0, 0])) - phi(s2, torch.tensor([0, 0])), atol=1e-6)
+    assert torch.equal(got, phi(s1, torch.tensor([0, 0])) - phi(s2, torch.tensor([0, 0])))
     # one index for the whole batch (llit-descriptor hands the evaluated task's) works as one per row
-    assert torch.allclose(once(s1, s0, torch.tensor(1), [0, 1]), phi(s0, torch.tensor([1, 1])) - phi(s1, torch.tensor([1, 1])), atol=1e-6)
+    assert torch.equal(once(s1, s0, torch.tensor(1), [0, 1]), phi(s0, torch.tensor([1, 1])) - phi(s1, torch.tensor([1, 1])))

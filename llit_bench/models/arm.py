@@ -51,30 +51,22 @@ class PotentialShaping:
     """Evaluation's shaping λ (Φ_k(s_t+1) − Φ_k(s_t)) with Φ computed once per state.
 
     A rollout asks, at every step, for the shaping of its live rows from s_t to s_t+1. The Φ_k(s_t)
-    a row needs is the Φ_k(s_t+1) it was given one step earlier, so each call keeps the Φ of the
-    states it reached with their task k, and the next call reuses a row's value where its state and
-    k are the same (bit for bit: equal inputs, so a value reused is a value recomputed, up to the
-    batch it was computed in). The ARM then runs once per step instead of twice. A new round, a new
-    episode or a changed k simply misses and is computed."""
+    it needs is the Φ_k(s_t+1) it computed one step earlier, so each call keeps the Φ of the states
+    it reached. The next call reuses them only where it asks for the very same rows, each at the
+    state and task kept: then they are the numbers a fresh Φ(s_t) call would give bit for bit (the
+    same inputs in the same batch). Otherwise (a new round, an episode ended, an inferred task
+    changed) Φ(s_t) is computed for the whole batch, as before. The ARM then runs once per step
+    instead of twice on all but a few steps of a round, and every result is the two-call one."""
 
     def __init__(self, phi, lam: float):
         self.phi, self.lam = phi, lam  # phi(states (n, S), k (n,)) -> (n,)
-        self.rows: dict[int, int] = {}  # row -> its position in the kept tensors
+        self.rows: list[int] = []
         self.states = self.k = self.values = None
 
     def __call__(self, s_t: torch.Tensor, s_t1: torch.Tensor, k: torch.Tensor, rows: list[int]) -> torch.Tensor:
         k = torch.as_tensor(k).reshape(-1).expand(len(rows))  # one index for every row, or one each
-        before = torch.full((len(rows),), float("nan"))
-        pos = torch.tensor([self.rows.get(r, -1) for r in rows], dtype=torch.long)
-        kept = pos >= 0
-        if kept.any():
-            p = pos[kept]
-            same = (self.k[p] == k[kept]) & (self.states[p] == s_t[kept]).all(1)
-            before[kept.nonzero().squeeze(1)[same]] = self.values[p[same]]
-        miss = torch.isnan(before)
-        if miss.any():
-            before[miss] = self.phi(s_t[miss], k[miss]).float()
-        after = self.phi(s_t1, k).float()
-        self.rows = {r: i for i, r in enumerate(rows)}
-        self.states, self.k, self.values = s_t1.clone(), k.clone(), after
+        same = list(rows) == self.rows and torch.equal(self.k, k) and torch.equal(self.states, s_t)
+        before = self.values if same else self.phi(s_t, k)
+        after = self.phi(s_t1, k)
+        self.rows, self.states, self.k, self.values = list(rows), s_t1.clone(), k.clone(), after
         return self.lam * (after - before)
