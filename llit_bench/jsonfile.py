@@ -26,16 +26,13 @@ def read_json(path: str | os.PathLike, what: str = "JSON file", max_bytes: int =
     """The parsed JSON of a regular file of at most `max_bytes`, nested at most `max_depth` deep."""
     path = Path(path)
     try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode):
+        if not stat.S_ISREG(os.stat(path).st_mode):
             raise LlitError(f"{path}: not a regular file; give the path of a {what}")
-        if st.st_size > max_bytes:
-            raise LlitError(f"{path}: {st.st_size} bytes, more than the {max_bytes} a {what} may have")
         with open(path, "rb") as f:
-            raw = f.read(max_bytes + 1)
+            raw = f.read(max_bytes + 1)  # the cap bounds the read itself, whatever the file's size says
     except OSError as e:
         raise LlitError(f"{path}: cannot read ({e.strerror or e.__class__.__name__})") from None
-    if len(raw) > max_bytes:  # grew since stat
+    if len(raw) > max_bytes:
         raise LlitError(f"{path}: more than the {max_bytes} bytes a {what} may have")
     try:
         doc = json.loads(raw)

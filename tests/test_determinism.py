@@ -56,18 +56,10 @@ def _threads(n: int, deterministic: bool = False):
 @pytest.fixture(scope="module")
 def datas(smoke_datasets):
     root, _ = smoke_datasets
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(root)
-    try:
-        return [
-            load_task_data(get_task(t), f"llit/metaworld/{t.split('/')[1]}/expert-v0")
-            for t in ("metaworld/faucet-close-v3", "metaworld/window-close-v3")
-        ]
-    finally:
-        if old is None:
-            os.environ.pop("MINARI_DATASETS_PATH")
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = old
+    return [
+        load_task_data(get_task(t), f"llit/metaworld/{t.split('/')[1]}/expert-v0", str(root))
+        for t in ("metaworld/faucet-close-v3", "metaworld/window-close-v3")
+    ]
 
 
 def _train_fingerprint(name: str, datas, steps: int = 2) -> str:

@@ -80,14 +80,14 @@ class MethodConfig:
     @classmethod
     def field_ranges(cls) -> dict[str, Range]:
         """Each number field's declared range (`Annotated[..., Range]`); a float without one: any finite value."""
-        hints = typing.get_type_hints(cls, include_extras=True)
+        hints, types_ = typing.get_type_hints(cls, include_extras=True), cls.field_types()
         out = {}
-        for f in dataclasses.fields(cls):
-            declared = [a for a in getattr(hints[f.name], "__metadata__", ()) if isinstance(a, Range)]
+        for name, tp in types_.items():
+            declared = [a for a in getattr(hints[name], "__metadata__", ()) if isinstance(a, Range)]
             if declared:
-                out[f.name] = declared[0]
-            elif _number_type(typing.get_type_hints(cls)[f.name]) is float:
-                out[f.name] = Range()
+                out[name] = declared[0]
+            elif float in (typing.get_args(tp) if typing.get_origin(tp) in (Union, types.UnionType) else (tp,)):
+                out[name] = Range()
         return out
 
     @classmethod
@@ -122,12 +122,6 @@ def range_problem(value: Any, allowed: Range | None) -> str | None:
     if not math.isfinite(value):
         return "not a finite number"
     return None if value in allowed else "out of range"
-
-
-def _number_type(tp: Any) -> type | None:
-    """float or int where `tp` is one of them (or an Optional of one), else None."""
-    options = typing.get_args(tp) if typing.get_origin(tp) in (Union, types.UnionType) else (tp,)
-    return next((t for t in options if t in (float, int)), None)
 
 
 def coerce(value: Any, tp: Any) -> Any:
