@@ -161,6 +161,11 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     _atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write a binary file atomically (see `_atomic_write`)."""
+    _atomic_write(path, lambda tmp: tmp.write_bytes(data))
+
+
 def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
     """`torch.save` atomically (see `_atomic_write`)."""
     import torch

@@ -12,9 +12,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 os.environ["OMP_NUM_THREADS"] = "1"  # before torch is imported below, and inherited by subprocesses
+# drawn Meta-World goals (`envs.goal_tasks`) are kept for this worker's tests and their subprocesses,
+# never in the user's cache
+os.environ["LLIT_GOAL_CACHE"] = tempfile.mkdtemp(prefix="llit-goals-")
 
 # isort: off
 import llit_bench  # noqa: E402, F401  (first: it pins OpenBLAS's kernel before anything loads NumPy)

@@ -33,3 +33,24 @@ def test_plans_do_not_depend_on_how_episodes_are_split():
     parts = plan_episodes(card, "mixed", range(4), seed=3) + plan_episodes(card, "mixed", range(4, 10), seed=3)
     assert whole == parts
     assert {p.quality for p in plan_episodes(card, "mixed", range(200), seed=3)} == {"expert", "medium", "random"}
+
+
+def test_goal_draws_are_kept_on_disk_and_equal_a_fresh_draw(tmp_path, monkeypatch):
+    import pickle
+
+    import metaworld
+
+    from llit_bench.envs import goal_tasks
+
+    monkeypatch.setenv("LLIT_GOAL_CACHE", str(tmp_path))
+    goal_tasks.cache_clear()
+    drawn = goal_tasks("reach-v3", 7)
+    (kept,) = tmp_path.glob("metaworld-*/reach-v3-7.pkl")
+    fresh = tuple(metaworld.MT1("reach-v3", seed=7).train_tasks)
+    assert drawn == fresh and pickle.loads(kept.read_bytes()) == fresh  # Task is a NamedTuple: field equality
+    goal_tasks.cache_clear()
+    assert goal_tasks("reach-v3", 7) == fresh  # read back from the file
+    kept.write_bytes(b"not a pickle")
+    goal_tasks.cache_clear()
+    assert goal_tasks("reach-v3", 7) == fresh and pickle.loads(kept.read_bytes()) == fresh  # redrawn, replaced
+    goal_tasks.cache_clear()

@@ -9,7 +9,10 @@ fixed, an episode is deterministic. Which goals collection and evaluation use: `
 
 from __future__ import annotations
 
+import os
+import pickle
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -18,12 +21,43 @@ import numpy as np
 from .seeds import N_GOALS
 
 
+def goal_cache_dir() -> Path:
+    """Where drawn goals are kept across processes (LLIT_GOAL_CACHE, default ~/.cache/llit-bench/metaworld-goals)."""
+    return Path(os.environ.get("LLIT_GOAL_CACHE", Path.home() / ".cache" / "llit-bench" / "metaworld-goals"))
+
+
 @lru_cache(maxsize=64)
 def goal_tasks(task_name: str, task_seed: int) -> tuple:
-    """The 50 `metaworld.Task`s that `MT1(task_name, seed=task_seed)` draws (cached per process)."""
-    import metaworld
+    """The 50 `metaworld.Task`s that `MT1(task_name, seed=task_seed)` draws.
 
-    return tuple(metaworld.MT1(task_name, seed=task_seed).train_tasks)
+    Drawing them resets the env 50 times (about 2 s), and every process that builds an env of the
+    task needs them: an evaluation's workers, a collection's, each test. So they are kept per
+    process and on disk, by Meta-World version, task and seed; the draw is deterministic, so a kept
+    draw is the draw. An unreadable file is drawn again and replaced."""
+    import metaworld
+    from metaworld import Task
+
+    path = goal_cache_dir() / f"metaworld-{_version()}" / f"{task_name}-{task_seed}.pkl"
+    try:
+        kept = pickle.loads(path.read_bytes())
+        if isinstance(kept, tuple) and len(kept) == N_GOALS and all(isinstance(t, Task) and t.env_name == task_name for t in kept):
+            return kept
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError):
+        pass
+    tasks = tuple(metaworld.MT1(task_name, seed=task_seed).train_tasks)
+    try:
+        from ..provenance import atomic_write_bytes
+
+        atomic_write_bytes(path, pickle.dumps(tasks))
+    except OSError:  # a read-only home: draw again next time
+        pass
+    return tasks
+
+
+def _version() -> str:
+    from importlib.metadata import version
+
+    return version("metaworld")
 
 
 class MetaWorldTaskEnv(gym.Env):

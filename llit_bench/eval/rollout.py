@@ -13,25 +13,20 @@ from ..tasks import get_task
 from .episodes import EvalEpisode
 
 
-def _worker(conn, slots: list[tuple[str, int]]) -> None:
+def _worker(conn, slots: list[tuple[str, int]], kind: str) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool
-    from ..envs import make_env
+    from ..envs.eval_env import EvalEnv, GymEvalEnv
 
-    envs = [make_env(get_task(task_id), horizon) for task_id, horizon in slots]
-    cards = [get_task(task_id) for task_id, _ in slots]
+    make = EvalEnv if kind == "eval" else GymEvalEnv
+    envs = [make(get_task(task_id), horizon) for task_id, horizon in slots]
     while True:
         cmd, payload = conn.recv()
         if cmd == "reset":  # [(slot, seed, options)]
-            conn.send([envs[k].reset(seed=seed, options=options)[0] for k, seed, options in payload])
-        elif cmd == "step":  # [(slot, action)]
-            out = []
-            for k, a in payload:
-                card = cards[k]
-                obs, r, term, trunc, info = envs[k].step(int(a) if card.discrete_actions else a)
-                out.append((obs, float(r), bool(term or trunc), bool(info.get(card.success.key, False))))
-            conn.send(out)
+            conn.send([envs[k].reset(seed, options) for k, seed, options in payload])
+        elif cmd == "step":  # [(slot, action)] -> [(obs, reward, ended, success flag)]
+            conn.send([envs[k].step(a) for k, a in payload])
         elif cmd == "close":
             for env in envs:
                 env.close()
@@ -45,9 +40,14 @@ class EnvPool:
     An evaluation runs any list of episodes on them: a slot of task X runs one episode of X at a
     time, reset with that episode's seed and goal, so the pool's size bounds memory (a Meta-World
     env holds about 25 MB) while an evaluation may have more episodes than slots (`evaluate` runs
-    them in rounds). Which slot runs an episode does not change it: reset fixes everything."""
+    them in rounds). Which slot runs an episode does not change it: reset fixes everything.
 
-    def __init__(self, slots: list[tuple[str, int]], workers: int = 2):
+    `envs`: "eval" steps `envs.eval_env.EvalEnv` (the simulator's step, equal bit for bit), "gym" the
+    gymnasium env of `make_env` (the definition; benchmarks compare the two)."""
+
+    def __init__(self, slots: list[tuple[str, int]], workers: int = 2, envs: str = "eval"):
+        if envs not in ("eval", "gym"):
+            raise ValueError(f"envs must be 'eval' or 'gym', got {envs!r}")
         self.slots = list(slots)
         ctx = mp.get_context("spawn")
         n = max(1, min(workers, len(self.slots)))
@@ -56,7 +56,7 @@ class EnvPool:
         self.conns, self.procs = [], []
         for w in range(n):
             parent, child = ctx.Pipe()
-            p = ctx.Process(target=_worker, args=(child, self.slots[w::n]), daemon=True)
+            p = ctx.Process(target=_worker, args=(child, self.slots[w::n], envs), daemon=True)
             p.start()
             self.conns.append(parent)
             self.procs.append(p)
@@ -65,13 +65,13 @@ class EnvPool:
             self.slots_of.setdefault(slot, []).append(k)
 
     @classmethod
-    def for_episodes(cls, episodes: list[EvalEpisode], per_task: int | None = None, workers: int = 2) -> EnvPool:
+    def for_episodes(cls, episodes: list[EvalEpisode], per_task: int | None = None, workers: int = 2, envs: str = "eval") -> EnvPool:
         """Slots for `episodes`: one per episode, or at most `per_task` per task."""
         counts: dict[tuple[str, int], int] = {}
         for e in episodes:
             counts[(e.task_id, e.horizon)] = counts.get((e.task_id, e.horizon), 0) + 1
         slots = [key for key, c in counts.items() for _ in range(c if per_task is None else min(c, per_task))]
-        return cls(slots, workers)
+        return cls(slots, workers, envs)
 
     def _call(self, cmd: str, jobs: list[tuple]) -> list:
         """Send each job (slot, *args) to its worker; the answers in the order of `jobs`."""
