@@ -88,14 +88,14 @@ def test_eval_steps_per_second(benchmark, record):
     assert np.array_equal(a.episode_return, b.episode_return) and np.array_equal(a.episode_success, b.episode_success)
     eval_sps = a.env_steps / benchmark.stats.stats.median
     gym_sps = b.env_steps / sorted(gym_seconds)[len(gym_seconds) // 2]
-    per_task = {
-        c.id: {
-            "eval_env_us": round(_per_step_seconds(EvalEnv, c) * 1e6, 1),
-            "gym_env_us": round(_per_step_seconds(GymEvalEnv, c) * 1e6, 1),
-            "bare_physics_us": round(_bare_physics_seconds(c) * 1e6, 1),
-        }
-        for c in cards
-    }
+    per_task = {}
+    for c in cards:  # the three alternate, three times each; the median of each
+        times = {"eval_env_us": [], "gym_env_us": [], "bare_physics_us": []}
+        for _ in range(3):
+            times["eval_env_us"].append(_per_step_seconds(EvalEnv, c))
+            times["gym_env_us"].append(_per_step_seconds(GymEvalEnv, c))
+            times["bare_physics_us"].append(_bare_physics_seconds(c))
+        per_task[c.id] = {k: round(float(np.median(v)) * 1e6, 1) for k, v in times.items()}
     mean = {k: float(np.mean([row[k] for row in per_task.values()])) for k in ("eval_env_us", "gym_env_us", "bare_physics_us")}
     record(
         "eval_100_episodes",

@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .errors import LlitError
-from .methods.backbones import SERVES, SHIPPED, shipped_path, write_backbone
+from .methods.backbones import PINNED_SHA256, SERVES, SHIPPED, shipped_path, write_backbone
 from .methods.pretrain import train_backbone
 from .protocol.run import RunConfig, prepare
 from .tasks import get_sequence, get_task
@@ -51,6 +51,7 @@ def build_backbone(
     where = f"written to {target}" if out else "not kept (pass --out DIR to keep it)"
     if old is None or old["steps"] != steps:
         return f"{name}: {steps} steps in {seconds:.0f} s, weights sha256 {record['weights_sha256']}; {where}", None
-    same = record["weights_sha256"] == old["weights_sha256"]
-    verdict = "equal to the shipped weights" if same else f"DIFFERENT from the shipped weights ({old['weights_sha256'][:16]}…)"
+    shipped_sha = PINNED_SHA256.get(name, old["weights_sha256"])  # the pinned hash is the source of truth
+    same = record["weights_sha256"] == shipped_sha
+    verdict = "equal to the shipped weights" if same else f"DIFFERENT from the shipped weights ({shipped_sha[:16]}…)"
     return f"{name}: {steps} steps in {seconds:.0f} s, weights sha256 {record['weights_sha256'][:16]}… {verdict}; {where}", same

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import Interrupted, LlitError
+from .errors import Interrupted, LlitError, printable
 
 DEVICE_CHOICES = "auto|cpu|cuda|cuda:N"  # as `device.DEVICE_CHOICES` (not imported: `--help` stays free of torch)
 # as `protocol.spec.protocol_ids()`, read from the folder for the same reason
@@ -18,7 +18,8 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
     from .tasks import get_task, list_tasks
 
     if args.show:
-        print(json.dumps(get_task(args.show).to_dict(), indent=2))
+        card = get_task(args.show)
+        print(json.dumps(card.to_dict(), indent=2) if args.json else card_text(card))
         return 0
     for tid in list_tasks(args.domain):
         card = get_task(tid)
@@ -26,6 +27,21 @@ def _cmd_tasks(args: argparse.Namespace) -> int:
             f"{tid:42s} obs {len(card.obs_descriptions['space']):3d}  act {len(card.action_descriptions['space']):2d}  horizon {card.horizon:4d}  {card.summary}"
         )
     return 0
+
+
+def card_text(card) -> str:
+    """A task card for reading: what it is, how success is judged, and each dimension's text at both levels."""
+    lines = [
+        f"{card.id}: {card.summary}",
+        f"  env {card.env_id}, horizon {card.horizon}, success when {card.success.describe()}, returns / {card.reward_scale:g}",
+    ]
+    if card.notes:
+        lines.append(f"  note: {card.notes}")
+    for what, texts in (("observation", card.obs_descriptions), ("action", card.action_descriptions)):
+        lines.append(f"  {what} dimensions ({len(texts['space'])}): space level | task level")
+        for i, (space, task) in enumerate(zip(texts["space"], texts["task"])):
+            lines.append(f"    {i:3d}  {space}" + ("" if task == space else f"  |  {task}"))
+    return "\n".join(lines)
 
 
 def _cmd_sequences(args: argparse.Namespace) -> int:
@@ -66,7 +82,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 
 def _cmd_datasets(args: argparse.Namespace) -> int:
-    from .store import add_blas_variant, read_manifest, verify_dataset
+    from .store import add_blas_variant, is_collected, read_manifest, verify_dataset
 
     if args.action == "add-variant":
         if len(args.manifests) != 1:
@@ -92,6 +108,18 @@ def _cmd_datasets(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as e:
             problems.append(f"{p}: unreadable manifest ({e})")
             continue
+        if not args.manifests:  # the whole folder: a kind of dataset never collected here is not a failure
+            kinds: dict[str, list] = {}
+            for e in entries:
+                kinds.setdefault(e["id"].rpartition("/")[2], []).append(e)
+            for kind, group in kinds.items():
+                if not any(is_collected(e, args.root) for e in group):
+                    print(
+                        f"{p}: {kind} not collected here (0 of {len(group)} on disk; `llit-bench collect --sequence {p.stem} --quality {kind.rpartition('-v')[0]}`)"
+                    )
+                    entries = [e for e in entries if e not in group]
+            if not entries:
+                continue
         found = [line for e in entries if (line := verify_dataset(e, args.root))]
         problems += found
         print(f"{p}: {len(entries) - len(found)}/{len(entries)} datasets ok")
@@ -301,9 +329,9 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         for f in args.files:
             problems = lb.validate_file(Path(f), args.manifest_dir, args.min_seeds)
             for p in problems:
-                print(f"{f}: {p}")
+                print(printable(f"{f}: {p}"))
             if not problems:
-                print(f"{f}: valid")
+                print(printable(f"{f}: valid"))
             bad += bool(problems)
         return 1 if bad else 0
     if args.action == "build":
@@ -315,6 +343,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
             references=Path(args.references),
             records=Path(args.records),
             min_seeds=args.min_seeds,
+            allowed_signers=Path(args.allowed_signers) if args.allowed_signers else None,
         ):
             print(path)
         return 0
@@ -324,7 +353,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         sub = lb.pack([Path(f) for f in args.files], args.submitter, args.code)
         problems = lb.submission_problems(sub, args.manifest_dir, args.min_seeds)
         for p in problems:
-            print(f"{args.output}: {p}", file=sys.stderr)
+            print(printable(f"{args.output}: {p}"), file=sys.stderr)
         if problems:
             return 1
         atomic_write_text(Path(args.output), json.dumps(sub, indent=1) + "\n")
@@ -335,12 +364,24 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
             raise LlitError("leaderboard verify: give one submission file")
         seeds = _ints(args.seeds, "--seeds") if args.seeds else None
         records = Path(args.records) if args.write else None
-        rec = lb.verify(Path(args.files[0]), seeds, args.root, args.manifest_dir, args.keep, records, exact=args.exact, device=args.device)
+        if args.sign and not args.write:
+            raise LlitError("leaderboard verify --sign: it signs the records --write writes; add --write")
+        rec = lb.verify(
+            Path(args.files[0]),
+            seeds,
+            args.root,
+            args.manifest_dir,
+            args.keep,
+            records,
+            exact=args.exact,
+            device=args.device,
+            sign_key=args.sign,
+        )
         tol = rec["tolerance"]
         for s in rec["seeds"]:
             how = "exact" if s["exact"] else f"max |Δ entry| {s['max_abs_diff']}, ΔP {s['dP']:+.3f}, ΔF {s['dF']:+.3f}"
             bytes_note = "" if s.get("same_dataset_bytes", True) else " (the rerun read another OpenBLAS kernel's bytes of the datasets)"
-            print(f"{args.files[0]}: seed {s['seed']} rerun: {how}{bytes_note}")
+            print(printable(f"{args.files[0]}: seed {s['seed']} rerun: {how}{bytes_note}"))
             if (first := s["first_difference"]) is not None:
                 print(
                     f"  {s['entries_differing']} entries differ; the first at step {first['step']}, {first['task']}: "
@@ -359,7 +400,7 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
         if len(args.files) != 2:
             raise LlitError("leaderboard compare: give two sides, each a submission, a result file or a quoted glob of result files")
         a, b = (lb.runs_of(f, args.manifest_dir) for f in args.files)
-        print(lb.format_comparison(lb.compare(a, b, lb.load_references(args.references, args.manifest_dir))))
+        print(printable(lb.format_comparison(lb.compare(a, b, lb.load_references(args.references, args.manifest_dir))), keep_newlines=True))
         return 0
     raise LlitError(f"unknown leaderboard action {args.action!r}")
 
@@ -391,7 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tasks", help="list task cards")
     p.add_argument("--domain", choices=["metaworld", "classic", "box2d", "mujoco"])
-    p.add_argument("--show", metavar="ID", help="print one card as JSON (descriptions included)")
+    p.add_argument("--show", metavar="ID", help="print one card: summary, success rule, every dimension's text at both levels")
+    p.add_argument("--json", action="store_true", help="--show: the card as JSON instead")
     p.set_defaults(func=_cmd_tasks)
 
     p = sub.add_parser("sequences", help="list task sequences")
@@ -523,6 +565,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exact", action="store_true", help="verify: pass only if every success entry is equal (same machine kind)")
     p.add_argument("--write", action="store_true", help="verify: write a record per verified run into --records")
     p.add_argument(
+        "--sign", metavar="KEY", default=None, help="verify --write: sign each record with this SSH private key (ssh-keygen -Y sign)"
+    )
+    p.add_argument(
+        "--allowed-signers",
+        metavar="FILE",
+        default=None,
+        help="build: count only verification records signed by a key in this ssh-keygen allowed_signers file (default: any record, marked unsigned)",
+    )
+    p.add_argument(
         "--records", default="leaderboards/verifications", help="verify --write, build: the verification records (default %(default)s)"
     )
     p.add_argument("--keep", help="verify: run the rerun in this folder and keep it (resumable; default a temporary folder)")
@@ -568,7 +619,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except LlitError as e:
-        print(f"llit-bench: error: {e}", file=sys.stderr)
+        print(printable(f"llit-bench: error: {e}"), file=sys.stderr)
         return 130 if isinstance(e, Interrupted) else 2
     except KeyboardInterrupt:
         print("llit-bench: interrupted", file=sys.stderr)

@@ -251,6 +251,39 @@ def land_results(row: dict[str, Any]) -> list[Path]:
     return written
 
 
+RAY_PROBE_SECONDS = 10.0
+"""how long `--address host:port` may take to accept a TCP connection before the grid gives up"""
+
+
+def _join_ray(ray, address: str) -> None:
+    """ray.init(address) with one-line errors: nothing listening at host:port is found within
+    RAY_PROBE_SECONDS (Ray itself retries for about half a minute, then raises a traceback), and a
+    refusal by the cluster (its authentication token) names what to set."""
+    import socket
+
+    host, _, port = address.rpartition(":")
+    if address != "auto" and host and port.isdigit():
+        try:
+            socket.create_connection((host.removeprefix("ray://"), int(port)), timeout=RAY_PROBE_SECONDS).close()
+        except OSError as e:
+            raise LlitError(
+                f"--address {address}: nothing answers there ({e.strerror or e.__class__.__name__}); start the cluster "
+                "(`ray start --head`) and give its address, or leave --address out for a local Ray instance"
+            ) from None
+    try:
+        ray.init(address=address, log_to_driver=False)
+    except ray.exceptions.AuthenticationError:
+        raise LlitError(
+            f"--address {address}: the cluster refused this driver's credentials; set RAY_AUTH_TOKEN (or RAY_AUTH_TOKEN_PATH) "
+            "to the token the cluster was started with"
+        ) from None
+    except (ConnectionError, RuntimeError, TimeoutError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
+        raise LlitError(
+            f"--address {address}: Ray could not join the cluster ({first[:200]}); check the address and that the cluster runs"
+        ) from None
+
+
 def _run_grid_ray(cfg: GridConfig, log) -> list[dict[str, Any]]:
     """Every unfinished cell as a Ray task with `cpus_per_cell` CPUs and `gpus_per_cell` GPUs; rows as `run_grid`.
 
@@ -264,7 +297,7 @@ def _run_grid_ray(cfg: GridConfig, log) -> list[dict[str, Any]]:
     started = not ray.is_initialized()
     if started:
         if cfg.address:
-            ray.init(address=cfg.address, log_to_driver=False)
+            _join_ray(ray, cfg.address)
         else:  # a local instance sized to this machine
             ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
     threads = max(1, int(cfg.cpus_per_cell))

@@ -151,9 +151,39 @@ def _atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Non
     the new file, never a half-written one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:  # a failed or interrupted write leaves no temporary file behind
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+TMP_MARK = ".tmp-"
+"""temporary files are `.<name>.tmp-<pid>` beside their target"""
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files in `folder` that a process killed mid-write left (its pid is gone);
+    the files removed."""
+    removed = []
+    for tmp in Path(folder).glob(f".*{TMP_MARK}*"):
+        pid = tmp.name.rpartition(TMP_MARK)[2]
+        if pid.isdigit() and not _alive(int(pid)) and tmp.is_file():
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -171,3 +201,12 @@ def atomic_torch_save(path: str | os.PathLike, obj: Any) -> None:
     import torch
 
     _atomic_write(path, lambda tmp: torch.save(obj, tmp))
+
+
+def progress_interval(stream=None) -> float:
+    """Seconds between progress-bar redraws: tqdm's default on a terminal; on a file or pipe (a log, a
+    batch job) one line a minute, since every redraw there is a line of its own."""
+    import sys
+
+    stream = stream or sys.stderr
+    return 0.1 if getattr(stream, "isatty", lambda: False)() else 60.0

@@ -176,6 +176,11 @@ def update_manifest(path: str | os.PathLike, name: str, entries: list[dict[str, 
     atomic_write_text(path, json.dumps(manifest, indent=2) + "\n")
 
 
+def is_collected(entry: dict[str, Any], root: str | os.PathLike | None = None) -> bool:
+    """Whether the entry's dataset folder holds its data file at all (sound or not)."""
+    return (data_dir(entry["id"], root) / DATA_FILE).exists()
+
+
 def verify_dataset(entry: dict[str, Any], root: str | os.PathLike | None = None) -> str | None:
     """None if the dataset on disk matches its entry, else a one-line problem naming the path."""
     import h5py

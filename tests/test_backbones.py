@@ -23,6 +23,8 @@ from llit_bench.protocol.spec import load_protocol
 from llit_bench.provenance import state_sha256
 from llit_bench.tasks import get_sequence, get_task
 
+from .conftest import REPO
+
 
 @pytest.fixture
 def smoke(smoke_datasets, monkeypatch):
@@ -156,3 +158,28 @@ def test_build_pre_trains_again_and_says_whether_the_weights_match(smoke_dataset
     (tmp_path / "smoke-bb.json").write_text(json.dumps(record | {"weights_sha256": "0" * 64}))
     assert main(args) == 1
     assert "DIFFERENT from the shipped weights (0000000000000000…)" in capsys.readouterr().out
+
+
+def test_a_shipped_backbone_must_match_the_sha256_pinned_in_the_package(smoke, tmp_path, monkeypatch):
+    """Editing the weights and their record together passes the record's check, not the pinned one."""
+    from llit_bench.methods import backbones
+
+    datas, ctx = smoke
+    monkeypatch.setattr(backbones, "SHIPPED_DIR", tmp_path)
+    write_backbone(tmp_path / "mt40.pt", _trained_state(ctx()), ctx(), "smoke", datas, 7, seconds=1.0, command="test")
+    with pytest.raises(LlitError, match="do not match the sha256 pinned in llit_bench/methods/backbones.py"):
+        load_backbone(tmp_path / "mt40.pt", ctx())
+    monkeypatch.setitem(backbones.PINNED_SHA256, "mt40", json.loads((tmp_path / "mt40.json").read_text())["weights_sha256"])
+    load_backbone(tmp_path / "mt40.pt", ctx())  # the same files, pinned: accepted
+
+
+def test_validate_refuses_a_shipped_backbone_other_than_the_pinned_one():
+    from llit_bench.leaderboard.validate import result_problems
+
+    sub = json.loads((REPO / "leaderboards/preview/submissions/llit-descriptor-cw10-lite.json").read_text())
+    run = sub["runs"][0]
+    assert run["method"]["config"]["pretrained_on"]["source"] == "shipped"
+    assert not [p for p in result_problems(run) if "pretrained_on" in p]
+    run["method"]["config"]["pretrained_on"]["weights_sha256"] = "ab" * 32
+    (problem,) = [p for p in result_problems(run) if "pretrained_on" in p]
+    assert "is not the shipped mt40 backbone's pinned 573fc65726b7bd18" in problem

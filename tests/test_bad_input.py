@@ -108,7 +108,7 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
         ),
         ([*run, "--method", "packnet", "--set", "prune_at=1"], "packnet: prune_at=1 is out of range; give prune_at a number in [0, 1)"),
         ([*run, "--method", "finetune", "--out", str(f["a_file"])], "is a file; give a folder"),
-        ([*run, "--method", "finetune", "--out", "/proc/llit-bench-x"], "cannot create"),
+        ([*run, "--method", "finetune", "--out", "/proc/llit-bench-x"], "cannot write in"),
         ([*run, "--method", "finetune", "--protocol", "huge"], "unknown protocol 'huge'"),
         ([*run, "--method", "finetune", "--protocol", "lite", "--sequence", "cw20"], "is not defined for sequence 'cw20'"),
         (["grid", "--methods", "finetune", "--sequence", "smoke", "--seeds", "a,b"], "--seeds 'a,b': expected comma-separated integers"),
@@ -156,6 +156,11 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
         (["leaderboard", "verify"], "give one submission file"),
         (["leaderboard", "verify", str(f["deep"])], "nested more than"),
         (["leaderboard", "verify", str(SUB), "--seeds", "7", "--manifest-dir", str(REPO / "datasets")], "no run with seed 7"),
+        # smoke's single final episode per task: a tolerance on P of ±1.5 for one seed, which nothing fails
+        (
+            ["leaderboard", "verify", str(SUB), "--seeds", "0", "--manifest-dir", str(REPO / "datasets")],
+            "wider than P's range, so a rerun could not fail",
+        ),
         (["leaderboard", "build", "--submissions", str(tmp_path / "nonexistent")], "is not a folder of submissions"),
         (["leaderboard", "build", "--submissions", str(f["traversal"].parent), "--out", str(work / "boards")], "sequence.name"),
         (["methods", "--show", "nosuch"], "unknown method 'nosuch'"),
@@ -179,3 +184,21 @@ def test_bad_input_over_every_command(tmp_path, smoke_datasets):
     assert not (tmp_path.parent / "x").exists() and not list(tmp_path.rglob("x-*.md"))
     print(f"{len(cases)} bad inputs tried")
     assert len(cases) >= 40
+
+
+def test_terminal_controls_in_a_submission_are_printed_escaped(tmp_path):
+    """A method name with a newline and an escape sequence cannot print a forged line."""
+    from llit_bench.errors import printable
+
+    sub = json.loads(SUB.read_text())
+    forged = "x\n\x1b[2K\rleaderboards/submissions/finetune-smoke-smoke.json: valid\u202e"
+    sub["runs"][0]["method"]["name"] = forged  # a problem line quotes it
+    path = tmp_path / "forged.json"
+    path.write_text(json.dumps(sub))
+    res = run_cli(["leaderboard", "validate", str(path), "--manifest-dir", str(REPO / "datasets")], tmp_path)
+    assert res.returncode == 1
+    assert "\x1b" not in res.stdout and "\r" not in res.stdout and "\u202e" not in res.stdout
+    assert all(line.startswith(str(path)) for line in res.stdout.splitlines())  # no line of its own
+    assert "runs[0].method.name: 'x\\n\\x1b[2K\\r" in res.stdout and "is not a registered method" in res.stdout
+    assert printable("a\tb\nc\x1b[0m\u2066") == "a\tb\\x0ac\\x1b[0m\\u2066"
+    assert printable("a\nb", keep_newlines=True) == "a\nb"

@@ -36,8 +36,12 @@ def test_bad_input_gives_one_line_error(args, message, minari_root):
 def test_tasks_and_sequences_listings(minari_root):
     res = run_cli(["tasks"], minari_root)
     assert res.returncode == 0 and len(res.stdout.splitlines()) == 58
-    card = json.loads(run_cli(["tasks", "--show", "hammer-v3"], minari_root).stdout)
+    card = json.loads(run_cli(["tasks", "--show", "hammer-v3", "--json"], minari_root).stdout)
     assert card["id"] == "metaworld/hammer-v3" and len(card["obs_descriptions"]["space"]) == 39
+    text = run_cli(["tasks", "--show", "hammer-v3"], minari_root).stdout.splitlines()
+    assert text[0].startswith("metaworld/hammer-v3: ") and "horizon 200" in text[1] and 'info["success"]' in text[1]
+    assert "  observation dimensions (39): space level | task level" in text and len(text) == 2 + 1 + 39 + 1 + 4
+    assert text[3].split("  |  ") == ["      0  " + card["obs_descriptions"]["space"][0], card["obs_descriptions"]["task"][0]]
     seq = run_cli(["sequences"], minari_root).stdout
     assert "cw10: 10 tasks" in seq and "cw20: 20 tasks" in seq and "mixed-<n>-s<seed>" in seq
 

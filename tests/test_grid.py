@@ -96,3 +96,19 @@ def test_results_that_travel_back_from_ray_land_where_the_driver_lacks_them(tmp_
     assert json.loads(trainer.read_text()) == {"from": "the node"} and twin.read_text() == "the driver's own copy"
     assert [p.name for p in trainer.parent.iterdir()] == ["result.json"]  # no temporary file left
     assert land_results(row) == []  # a row lands once
+
+
+def test_an_unreachable_ray_address_is_one_line_at_once():
+    import socket
+    import time
+
+    ray = pytest.importorskip("ray")
+    from llit_bench.grid import _join_ray
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there now
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    with pytest.raises(LlitError, match=rf"--address 127.0.0.1:{port}: nothing answers there .*ray start --head"):
+        _join_ray(ray, f"127.0.0.1:{port}")
+    assert time.perf_counter() - t0 < 15 and not ray.is_initialized()

@@ -100,9 +100,9 @@ def test_build_is_deterministic_and_sorted_by_P(submission, tmp_path):
     subs.mkdir()
     _write(subs, sub, "finetune.json")
     better = copy.deepcopy(sub)
-    better["method"] = "fake-better"
+    better["method"] = "l2"
     for r in better["runs"]:
-        r["method"]["name"] = "fake-better"
+        r["method"]["name"] = "l2"
         r["success_matrix"]["success"] = [[1.0] * len(row) for row in r["success_matrix"]["success"]]
         spec = r["protocol"]["spec"]
         r["metrics"] = compute_metrics(r["success_matrix"]["success"], r["success_matrix"]["steps"], spec["steps_per_task"])
@@ -114,7 +114,7 @@ def test_build_is_deterministic_and_sorted_by_P(submission, tmp_path):
         assert a.read_bytes() == b.read_bytes(), a.name
     md = first[0].read_text()
     rows = [ln for ln in md.splitlines() if ln.startswith("| ") and not ln.startswith("| method")]
-    assert rows[0].startswith("| fake-better | task-agnostic | 1.000 ± 0.000 [1.000, 1.000]") and rows[1].startswith("| finetune |")
+    assert rows[0].startswith("| l2 | task-agnostic | 1.000 ± 0.000 [1.000, 1.000]") and rows[1].startswith("| finetune |")
     assert "0,1,2" in rows[1]
 
 
@@ -139,12 +139,12 @@ def test_verify_reruns_every_seed_and_binds_its_records_to_the_runs(submission, 
         md = build(subs, tmp_path / "board", manifests, records=records)[0].read_text()
         return next(ln for ln in md.splitlines() if ln.startswith("| finetune |")).split(" | ")[9]
 
-    assert verified_cell(sub) == "3/3 exact" and verified_cell(sub, records=None) == "no"
+    assert verified_cell(sub) == "3/3 exact, unsigned" and verified_cell(sub, records=None) == "no"
     edited = copy.deepcopy(sub)
     edited["runs"][1]["hardware"]["cpu"] += " "  # one byte, in a field nothing else checks
-    assert submission_problems(edited, manifests) == [] and verified_cell(edited) == "2/3 exact"
+    assert submission_problems(edited, manifests) == [] and verified_cell(edited) == "2/3 exact, unsigned"
     edited["verified"] = {"passed": True, "seed": 1}  # what a submission says about itself counts for nothing
-    assert verified_cell(edited) == "2/3 exact"
+    assert verified_cell(edited) == "2/3 exact, unsigned"
     # a consistent forgery of one seed: validation cannot tell, an exact rerun can, and says where
     bad = copy.deepcopy(sub)
     r = bad["runs"][1]
@@ -440,3 +440,108 @@ def test_where_a_checkout_kept_the_language_cache_is_not_a_setting():
     assert any(
         "settings differ from runs[0]'s in method.config.language" in p for p in submission_problems(edited, REPO / "datasets", min_seeds=1)
     )
+
+
+def test_the_setting_and_the_method_are_the_registry_s_not_the_result_s():
+    from pathlib import Path
+
+    from llit_bench.leaderboard.validate import result_problems
+
+    repo = Path(__file__).resolve().parent.parent
+    run = json.loads((repo / "leaderboards/preview/submissions/llit-descriptor-cw10-lite.json").read_text())["runs"][0]
+    assert run["method"]["setting"] == "task-descriptor" and not [p for p in result_problems(run) if "method." in p]
+    run["method"]["setting"] = "task-agnostic"  # a descriptor method ranked among the task-agnostic
+    (problem,) = [p for p in result_problems(run) if "method." in p]
+    assert problem == "method.setting: 'task-agnostic', but the registry's llit-descriptor with this config is 'task-descriptor'"
+    run["method"]["name"] = "../../<b>x</b>"
+    assert "method.name: '../../<b>x</b>' is not a registered method (llit-bench methods lists them)" in result_problems(run)
+
+
+def test_a_copied_run_under_another_submitter_is_refused(tmp_path):
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    subs = tmp_path / "subs"
+    subs.mkdir()
+    original = json.loads((repo / "leaderboards/submissions/finetune-smoke-smoke.json").read_text())
+    (subs / "a-finetune.json").write_text(json.dumps(original))
+    copy = original | {"submitter": "someone else"}
+    copy["runs"] = [dict(r, timing={"wall_seconds_this_process": 1.0}) for r in original["runs"]]  # other bytes, same run
+    (subs / "b-finetune.json").write_text(json.dumps(copy))
+    with pytest.raises(LlitError, match=r"b-finetune.json runs\[0\] is the run of a-finetune.json runs\[0\] .*remove the copy"):
+        build(subs, tmp_path / "out", repo / "datasets")
+
+
+def _record_for(run: dict, success=None, returns=None, **fields) -> dict:
+    """A verification record of `run` whose evidence is `success`/`returns` (default: the run's own)."""
+    evidence = {"success": success or run["success_matrix"]["success"], "returns": returns or run.get("returns_matrix")}
+    rec = {"protocol": f"{run['protocol']['id']} v{run['protocol']['version']}", "passed": True, "exact": True, "rule": "exact"}
+    return rec | fields | {"run": {"seed": run["seed"], "run_sha256": run_sha256(run), "exact": True, "evidence": evidence}}
+
+
+def test_build_recomputes_a_verification_from_its_evidence_not_its_flags(tmp_path):
+    from pathlib import Path
+
+    from llit_bench.leaderboard.build import verified_cell
+
+    repo = Path(__file__).resolve().parent.parent
+    sub = json.loads((repo / "leaderboards/submissions/finetune-smoke-smoke.json").read_text())
+    records = tmp_path / "records"
+    records.mkdir()
+    runs = sub["runs"]
+    for run in runs:
+        (records / f"{run_sha256(run)}.json").write_text(json.dumps(_record_for(run)))
+    assert verified_cell(sub, records) == "3/3 exact, unsigned"
+    # edited evidence, flags left saying exact and passed: counted as what the evidence shows
+    moved = json.loads(json.dumps(runs[0]["success_matrix"]["success"]))
+    moved[-1][0] = 1.0 - moved[-1][0]
+    (records / f"{run_sha256(runs[0])}.json").write_text(json.dumps(_record_for(runs[0], success=moved)))
+    assert verified_cell(sub, records) == "3/3, unsigned"  # within smoke's (wide) bounds, but no longer exact
+    # a genuine record filed under another run's hash: bound to a run_sha256 that is not the file's
+    genuine = _record_for(runs[1])
+    (records / f"{run_sha256(runs[0])}.json").write_text(json.dumps(genuine))
+    assert verified_cell(sub, records) == "2/3 exact, unsigned"
+    # no evidence (a record from before evidence, or a forged one): nothing
+    (records / f"{run_sha256(runs[2])}.json").write_text(
+        json.dumps({**_record_for(runs[2]), "run": {"run_sha256": run_sha256(runs[2]), "exact": True}})
+    )
+    assert verified_cell(sub, records) == "1/3 exact, unsigned"
+
+
+def test_signed_records_count_only_for_allowed_signers(tmp_path):
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    from llit_bench.leaderboard import records as rec_mod
+    from llit_bench.leaderboard.build import verified_cell
+
+    if shutil.which("ssh-keygen") is None:
+        pytest.skip("no ssh-keygen")
+    repo = Path(__file__).resolve().parent.parent
+    sub = json.loads((repo / "leaderboards/submissions/finetune-smoke-smoke.json").read_text())
+    keys = {}
+    for who in ("verifier", "stranger"):
+        subprocess.run(["ssh-keygen", "-q", "-t", "ed25519", "-N", "", "-C", who, "-f", str(tmp_path / who)], check=True)
+        keys[who] = tmp_path / who
+    allowed = tmp_path / "allowed_signers"
+    allowed.write_text(
+        "verifier "
+        + (tmp_path / "verifier.pub").read_text().split(" ", 2)[0]
+        + " "
+        + (tmp_path / "verifier.pub").read_text().split()[1]
+        + "\n"
+    )
+    records = tmp_path / "records"
+    records.mkdir()
+    for run, who in zip(sub["runs"], ("verifier", "verifier", "stranger")):
+        path = records / f"{run_sha256(run)}.json"
+        path.write_text(json.dumps(_record_for(run)))
+        rec_mod.sign(path, keys[who])
+    assert rec_mod.signer(records / f"{run_sha256(sub['runs'][0])}.json", allowed) == "verifier"
+    assert verified_cell(sub, records, allowed) == "2/3 exact, signed verifier"  # the stranger's key is not listed
+    first = records / f"{run_sha256(sub['runs'][0])}.json"
+    first.write_text(first.read_text().replace('"passed": true', '"passed": true '))  # one byte more: the signature no longer holds
+    assert rec_mod.signer(first, allowed) is None
+    assert verified_cell(sub, records, allowed) == "1/3 exact, signed verifier"
+    assert verified_cell(sub, records) == "3/3 exact, unsigned"  # without allowed signers: counted, and said to be unsigned

@@ -316,3 +316,13 @@ def test_lite_mixed_is_lite_on_mixed_data():
     assert mixed["quality"] == "mixed" and lite["quality"] == "expert"
     differ = {k for k in lite if lite[k] != mixed[k]}
     assert differ == {"id", "version", "description", "sequences", "quality"}
+
+
+def test_a_run_folder_in_use_is_refused_at_once(tmp_path):
+    from llit_bench.protocol.run import run_folder_lock
+
+    cfg = RunConfig(method="finetune", sequence="smoke", protocol="smoke", out=str(tmp_path), progress=False)
+    with run_folder_lock(cfg.run_dir()):  # another run holds the folder
+        with pytest.raises(LlitError, match=r"seed0 is in use by another llit-bench run; wait for it to end or give another --out"):
+            run(cfg)
+    assert not (cfg.run_dir() / "checkpoint.pt").exists()

@@ -171,3 +171,22 @@ def test_a_collection_matching_a_kernel_variant_keeps_the_reference_entry(tmp_pa
     assert read_manifest(path)["datasets"] == [entry]
     other = fresh | {"sha256": "c" * 64}  # bytes no kernel wrote: a collection of its own, beside the reference
     assert manifest_for_collection(path, [other]) == tmp_path / "seq-expert-e3-s0.json"
+
+
+def test_a_folder_of_manifests_says_what_was_never_collected_apart_from_what_failed(smoke_datasets, tmp_path):
+    root, manifest = _copy(smoke_datasets, tmp_path)
+    folder = tmp_path / "manifests"
+    folder.mkdir()
+    shutil.copy(manifest, folder / "smoke.json")
+    shutil.copy(manifest, folder / "other.json")
+    empty = tmp_path / "empty-root"
+    empty.mkdir()
+    res = run_cli(["datasets", "verify", "--manifest-dir", str(folder)], empty)  # nothing collected under this root
+    assert res.returncode == 0, res.stderr
+    assert "smoke.json: expert-v0 not collected here (0 of 2 on disk; `llit-bench collect --sequence smoke --quality expert`)" in res.stdout
+    res = run_cli(["datasets", "verify", str(folder / "smoke.json")], empty)  # named: every dataset must be there
+    assert res.returncode == 1 and "missing; regenerate with" in res.stderr
+    first = next(root.rglob("main_data.hdf5"))
+    first.unlink()  # one of two gone: a failure, not "never collected"
+    res = run_cli(["datasets", "verify", "--manifest-dir", str(folder)], root)
+    assert res.returncode == 1 and "1/2 datasets ok" in res.stdout and "missing" in res.stderr

@@ -27,7 +27,7 @@ from .. import __version__
 from ..envs import MAX_SEED
 from ..errors import Interrupted, LlitError
 from ..numerics import blas_record, unpinned_warning
-from ..provenance import command_line, git_revision, package_versions, stable_hash
+from ..provenance import command_line, git_revision, package_versions, progress_interval, stable_hash
 from ..store import (
     STAGING,
     accepted_sha256,
@@ -264,7 +264,14 @@ def collect(cfg: CollectConfig) -> list[dict[str, Any]]:
     if resumed:
         cfg.log(f"resuming: {resumed} finished chunk(s) found")
     total_eps = sum(len(j.chunks[c]) for j, c in todo)
-    bar = tqdm(total=total_eps, unit="ep", desc=f"collect {cfg.quality}", disable=not cfg.progress or not todo, file=sys.stderr)
+    bar = tqdm(
+        total=total_eps,
+        unit="ep",
+        desc=f"collect {cfg.quality}",
+        disable=not cfg.progress or not todo,
+        file=sys.stderr,
+        mininterval=progress_interval(),
+    )
     t0 = time.perf_counter()
     steps = 0
 

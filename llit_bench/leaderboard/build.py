@@ -26,11 +26,12 @@ from scipy import stats
 from ..errors import LlitError
 from ..protocol.metrics import as_matrix, p_standard_error
 from ..protocol.result import Result, setting_of
+from ..protocol.spec import load_protocol
 from ..protocol.transfer import forward_transfer_of
 from ..provenance import atomic_write_text
 from .references import load_references
 from .validate import MIN_SEEDS, read_json, submission_problems
-from .verify import DEFAULT_RECORDS, verification_of
+from .verify import DEFAULT_RECORDS, run_identity, tolerances, verification_of
 
 METRICS = ("P", "F", "G")
 
@@ -62,7 +63,29 @@ def _aggregate(values: list[float]) -> tuple[float, float, float, float]:
     return (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0, *bootstrap_interval(v))
 
 
-def summarise(sub: dict, references: dict | None = None, records: Path | None = None) -> dict:
+def verified_cell(sub: dict, records: Path | None, allowed_signers: Path | None = None) -> str:
+    """How many of the submission's runs a rerun verified, from the records' evidence (`records.py`):
+    exact reruns count; reruns that are not exact count only if every one is within its entries'
+    bounds and their mean ΔP and ΔF within the pooled bounds of `verify.tolerances` (a bound on P of
+    1 or more cannot fail, so then only exact reruns count). Says who signed, or "unsigned"."""
+    checks = [c for r in sub["runs"] if (c := verification_of(r, records, allowed_signers)) is not None]
+    proto = load_protocol(sub["protocol"])
+    tol = tolerances(proto.eval_episodes, len(sub["runs"][0]["sequence"]["tasks"]), max(1, len(checks)), proto.end_episodes)
+    noisy = [c for c in checks if not c.exact]
+    pooled = (
+        tol["P"] < 1
+        and all(c.within for c in noisy)
+        and abs(float(np.mean([c.dP for c in checks]))) <= tol["P"] + 1e-9
+        and abs(float(np.mean([c.dF for c in checks]))) <= tol["F"] + 1e-9
+    )
+    counted = checks if not noisy or pooled else [c for c in checks if c.exact]
+    if not counted:
+        return "no"
+    who = f"signed {', '.join(sorted({c.signer for c in counted}))}" if allowed_signers is not None else "unsigned"
+    return f"{len(counted)}/{len(sub['runs'])}" + (" exact" if all(c.exact for c in counted) else "") + f", {who}"
+
+
+def summarise(sub: dict, references: dict | None = None, records: Path | None = None, allowed_signers: Path | None = None) -> dict:
     runs = sorted((Result.from_dict(r) for r in sub["runs"]), key=lambda r: r.seed)
     row = {"method": sub["method"], "seeds": [r.seed for r in runs], "submitter": sub["submitter"], "code": sub["code"]}
     for m in METRICS:
@@ -85,9 +108,7 @@ def summarise(sub: dict, references: dict | None = None, records: Path | None = 
         marks.append(f"language in training only ({lang.get('level', '?')} level, {'/'.join(sources)})")
     row["marks"] = ", ".join(marks)
     row["hardware"] = "; ".join(dict.fromkeys(machine_of(r.hardware) for r in runs))  # each kind the seeds ran on
-    verified = [v for r in sub["runs"] if (v := verification_of(r, records)) is not None]
-    exact = all(v["run"]["exact"] for v in verified)
-    row["verified"] = f"{len(verified)}/{len(runs)}" + (" exact" if exact else "") if verified else "no"
+    row["verified"] = verified_cell(sub, records, allowed_signers)
     se = [p_standard_error(r.success_matrix.success[-1], r.episode_counts()[-1]) for r in runs]
     row["P_se"] = float(np.sqrt(np.sum(np.square(se))) / len(se))  # of the mean over seeds, from episodes alone
     # the curve: evaluations of every task (v4's probes evaluate one task)
@@ -152,7 +173,7 @@ def render_markdown(
         "Rows are ranked by P within a setting, what a method receives at evaluation: task-agnostic (observations only), task-descriptor",
         "(text that names the task or its objects), task-aware (the task index), joint (trained on every task at once; F, G and FT are –).",
         "P episode SE: the binomial standard error of the mean P from the final evaluation's episodes alone (the goals drawn), beside the seed spread.",
-        "verified: runs with a verification record bound to their content (`leaderboards/verifications/`).",
+        "verified: runs with a verification record bound to their content (`leaderboards/verifications/`), its outcome recomputed from the rerun's evidence; who signed it, or unsigned.",
         "",
         "| method | setting | P | P episode SE | F | G | FT | seeds | marks | verified | hardware | submitter |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -220,12 +241,14 @@ def build(
     references: Path | None = None,
     records: Path | None = DEFAULT_RECORDS,
     min_seeds: int = MIN_SEEDS,
+    allowed_signers: Path | None = None,
 ) -> list[Path]:
     """Validate every submission, then write one board per (sequence, protocol); returns the files written.
 
     `references`: a folder of single-task results for forward transfer (none: no FT column values).
     `records`: the folder of verification records (none: nothing is shown as verified).
     `min_seeds` below the protocol's rule makes a *preview*: the board says so in its first line.
+    `allowed_signers`: count only verification records signed by a key listed there (`records.py`).
     """
     if not Path(submissions).is_dir():
         raise LlitError(f"leaderboard build: {submissions} is not a folder of submissions (--submissions DIR)")
@@ -234,6 +257,7 @@ def build(
     paths = sorted(Path(submissions).glob("*.json"))
     if not paths:
         raise LlitError(f"leaderboard build: no submissions (*.json) in {submissions}")
+    seen: dict[str, str] = {}  # run identity -> where it was first found
     for path in paths:
         sub = read_json(path)
         problems = submission_problems(sub, manifest_dir, min_seeds)
@@ -242,7 +266,16 @@ def build(
                 f"{path}: {problems[0]}"
                 + (f" (and {len(problems) - 1} more; run `llit-bench leaderboard validate {path}`)" if len(problems) > 1 else "")
             )
-        groups.setdefault((safe_name(sub["sequence"]), safe_name(sub["protocol"])), []).append(summarise(sub, refs, records))
+        for i, run in enumerate(sub["runs"]):
+            here, first = f"{path.name} runs[{i}]", seen.setdefault(run_identity(run), f"{path.name} runs[{i}]")
+            if first != here:
+                raise LlitError(
+                    f"leaderboard build: {here} is the run of {first} (the same method, config, seed and results); "
+                    "a run is submitted once: remove the copy"
+                )
+        groups.setdefault((safe_name(sub["sequence"]), safe_name(sub["protocol"])), []).append(
+            summarise(sub, refs, records, allowed_signers)
+        )
     written = []
     out.mkdir(parents=True, exist_ok=True)
     for (sequence, protocol), rows in sorted(groups.items()):

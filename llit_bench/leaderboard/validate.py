@@ -26,8 +26,9 @@ from pathlib import Path
 
 from ..errors import LlitError
 from ..jsonfile import read_json as _read_json
+from ..methods import METHODS, method_class
 from ..protocol.metrics import compute_metrics, p_standard_error
-from ..protocol.result import Result, canonical_name
+from ..protocol.result import Result, canonical_name, setting_of
 from ..protocol.schedule import schedule_of
 from ..protocol.spec import Protocol, load_protocol
 from ..store import accepted_sha256, dataset_id, manifest_entries, manifest_path
@@ -68,6 +69,13 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
     out = []
     r = Result.from_dict(result)
     sm = r.success_matrix
+    name = canonical_name(r.method.name, r.method.uses_language)
+    if name not in METHODS:  # a board ranks what it can rerun: `verify` rebuilds the method from the registry
+        out.append(f"{where}method.name: {r.method.name!r} is not a registered method (llit-bench methods lists them)")
+    else:  # the setting is the registry's, not the result's word
+        expected = method_class(name).setting_of_record(r.method.config or {})
+        if setting_of(r.method) != expected:
+            out.append(f"{where}method.setting: {setting_of(r.method)!r}, but the registry's {name} with this config is {expected!r}")
     try:
         proto = load_protocol(r.protocol.id)
     except LlitError as e:
@@ -88,6 +96,7 @@ def result_problems(result: dict, manifest_dir: str | Path = "datasets", where: 
     ran = (r.run_config or {}).get("seed")
     if ran is not None and ran != r.seed:  # the seed the run was configured with is the one it ran
         out.append(f"{where}seed: {r.seed}, but run_config.seed says the run ran seed {ran!r}")
+    out += _backbone_problems(r, where)
     steps, counts = schedule_of(proto, tasks)
     if sm.steps != steps:
         return out + [
@@ -180,7 +189,7 @@ def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_se
             expected = sub[field.split(".")[0]]
             # a submission packed before a rename keeps the name its runs carry; one packed since, today's name
             if value != expected and not (field == "method.name" and canonical_name(name, r["method"].get("uses_language")) == expected):
-                out.append(f"runs[{i}].{field}: {value}, but the submission is for {expected}")
+                out.append(f"runs[{i}].{field}: {value!r}, but the submission is for {expected!r}")
     reference = _configuration(sub["runs"][0])
     for i, r in enumerate(sub["runs"][1:], start=1):
         config = _configuration(r)
@@ -198,11 +207,31 @@ def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_se
     return out
 
 
+def _backbone_problems(r: Result, where: str) -> list[str]:
+    """A run that says it started from a shipped backbone must name its pinned weights (`PINNED_SHA256`)."""
+    from ..methods.backbones import PINNED_SHA256
+
+    pre = (r.method.config or {}).get("pretrained_on")
+    if not isinstance(pre, dict) or pre.get("source") != "shipped":
+        return []
+    pinned = PINNED_SHA256.get(pre.get("name"))
+    if pinned is None:
+        return [f"{where}method.config.pretrained_on.name: {pre.get('name')!r} is not a shipped backbone ({', '.join(PINNED_SHA256)})"]
+    if pre.get("weights_sha256") != pinned:
+        return [
+            f"{where}method.config.pretrained_on.weights_sha256: {str(pre.get('weights_sha256'))[:16]}… is not the shipped "
+            f"{pre['name']} backbone's pinned {pinned[:16]}… (llit_bench/methods/backbones.py)"
+        ]
+    return []
+
+
 def _configuration(run: dict) -> dict:
     """What must be the same in every run of a submission: the method's settings and overrides, not
     what depends on the seed (the pre-trained backbone's cache key and weights depend on it)."""
     config = copy.deepcopy(run["method"].get("config", {}))
-    if isinstance(config.get("pretrained_on"), dict):
+    if (
+        isinstance(config.get("pretrained_on"), dict) and config["pretrained_on"].get("source") != "shipped"
+    ):  # one shipped file serves every seed
         config["pretrained_on"].pop("key", None)
         config["pretrained_on"].pop("weights_sha256", None)
     # where a checkout kept the language cache is not a setting (results before `cache_location` hold

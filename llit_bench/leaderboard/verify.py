@@ -15,18 +15,23 @@ deviation of at most sqrt(2 · 1/4 / n) (p(1 − p) ≤ 1/4). The rule, with z =
   evaluation's episodes;
 - F (a difference of two entries per task, both of the final evaluation's n from v4):
   |mean ΔF| ≤ z · sqrt(1 / (n T S)).
+A verification by tolerance whose bound on P is 1 or more (smoke's 1 final episode per task, one
+seed: ±1.5) could not fail, so it is refused: such runs verify with `exact` only.
 The record says whether the rerun was exact, and the board shows it. A forgery smaller than these
 bounds passes a rerun on another machine: under lite v3 (5 episodes), 10 tasks and 3 seeds the
 bound on P was 0.17; under lite v4 (50 final episodes) it is 0.055, and 0.095 for one seed.
 
 A passed verification is written as one record per run, `<records>/<sha256>.json`, the sha256 of
-the run's canonical JSON (`run_sha256`). `build` marks a run verified only where such a record
-exists for the run as it is now: editing any byte of a verified run makes it unverified.
+the run's canonical JSON (`run_sha256`), with the rerun's matrices as evidence. `build` marks a run
+verified only where such a record exists for the run as it is now (editing any byte of a verified
+run makes it unverified), and decides from the evidence, not the record's flags, whether it was
+exact or within the bounds; signed records and allowed signers: `records.py`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import math
@@ -45,6 +50,7 @@ from ..protocol.result import Result, canonical_name
 from ..protocol.schedule import schedule_of
 from ..protocol.spec import load_protocol
 from ..provenance import atomic_write_text, git_revision, hardware
+from .records import Checked, check_evidence, sign, signer
 from .validate import read_json, submission_problems
 
 Z = 3.0
@@ -54,6 +60,23 @@ DEFAULT_RECORDS = Path("leaderboards/verifications")
 def run_sha256(run: dict[str, Any]) -> str:
     """sha256 of a run's canonical JSON (sorted keys, no whitespace): what a verification is bound to."""
     return hashlib.sha256(json.dumps(run, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode()).hexdigest()
+
+
+def run_identity(run: dict[str, Any]) -> str:
+    """sha256 of what a run is, whoever submits it and whatever else its file carries: the method
+    (today's name) and its config, the sequence, the protocol and its version, the seed, and every
+    success rate and return it reports. Two submissions holding runs of one identity hold one run."""
+    method = run.get("method") or {}
+    core = {
+        "method": canonical_name(method.get("name"), method.get("uses_language")),
+        "config": method.get("config"),
+        "sequence": (run.get("sequence") or {}).get("name"),
+        "protocol": [(run.get("protocol") or {}).get("id"), (run.get("protocol") or {}).get("version")],
+        "seed": run.get("seed"),
+        "success": (run.get("success_matrix") or {}).get("success"),
+        "returns": run.get("returns_matrix"),
+    }
+    return hashlib.sha256(json.dumps(core, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode()).hexdigest()
 
 
 def entry_tolerance(episodes: int) -> float:
@@ -133,14 +156,16 @@ def verify(
     records: Path | None = None,
     exact: bool = False,
     device: str | None = None,
+    sign_key: str | None = None,
 ) -> dict:
     """Rerun `seeds` (default: every seed) of a submission and compare; returns the verification.
 
     With `keep`, the reruns' run folders go there and stay (their result.json, for a look at a failed
     verification), and an interrupted verification resumes from its checkpoints; without it, they
     run in a temporary folder that is removed. With `records`, a passed verification writes one
-    record per rerun run there. `exact`: pass only if every entry is equal. `device`: where the reruns
-    run (default: the kind of device each recorded run ran on)."""
+    record per rerun run there, signed with the SSH key `sign_key` where given (`records.py`). `exact`:
+    pass only if every entry is equal. `device`: where the reruns run (default: the kind of device
+    each recorded run ran on)."""
     git_revision()  # read now: a rerun takes as long as the run, and the checkout may move on
     sub = read_json(path)
     problems = submission_problems(sub, manifest_dir, min_seeds=1)  # a preview's seeds verify like a board's
@@ -154,6 +179,12 @@ def verify(
     proto = load_protocol(sub["protocol"])
     n_tasks = len(docs[seeds[0]]["sequence"]["tasks"])
     tol = tolerances(proto.eval_episodes, n_tasks, len(seeds), proto.end_episodes)
+    if not exact and tol["P"] >= 1:  # P lies in [0, 1]: no rerun could fall outside such a bound
+        raise LlitError(
+            f"verify: {len(seeds)} seed(s) of {n_tasks} tasks under protocol {proto.id} ({proto.end_episodes or proto.eval_episodes} "
+            f"final episode(s) per task) bound P by ±{tol['P']:.2f}, wider than P's range, so a rerun could not fail; "
+            "verify more seeds, or with --exact on the machine kind that made the runs"
+        )
     _, counts = schedule_of(proto, docs[seeds[0]]["sequence"]["tasks"])
     bound = np.vectorize(lambda n: entry_tolerance(int(n)) if n else 0.0)(np.asarray(counts))  # (E, T)
     per_seed = []
@@ -187,6 +218,8 @@ def verify(
                     "same_dataset_bytes": [d["sha256"] for d in fresh.datasets] == [d["sha256"] for d in recorded.datasets],
                     "run_git_revision": recorded.git_revision,
                     **({"rerun": str(fresh_path)} if keep else {}),
+                    # what `build` recomputes the outcome from (`records.check_evidence`), not taking the flags above
+                    "evidence": {"success": fresh.success_matrix.success, "returns": fresh.returns_matrix},
                 }
             )
     mean_dp, mean_df = _mean_differences(per_seed)
@@ -202,6 +235,7 @@ def verify(
         "tolerance": {k: round(v, 4) for k, v in tol.items()},
         "exact": all_exact,
         "passed": passes(per_seed, tol, exact),
+        "seeds_rerun": len(per_seed),
         "rule": "exact" if exact else f"entries, pooled P and F within z = {Z:g} episode-noise bounds (leaderboard/verify.py)",
         "hardware": hardware(),
         "git_revision": git_revision(),  # a rerun on other code can pass only by tolerance: say which code ran
@@ -210,7 +244,11 @@ def verify(
     if records is not None and record["passed"]:
         for s in per_seed:
             shared = {k: v for k, v in record.items() if k != "seeds"}
-            atomic_write_text(Path(records) / f"{s['run_sha256']}.json", json.dumps(shared | {"run": s}, indent=1) + "\n")
+            target = Path(records) / f"{s['run_sha256']}.json"
+            Path(f"{target}.sig").unlink(missing_ok=True)  # a signature of an earlier record is not this one's
+            atomic_write_text(target, json.dumps(shared | {"run": s}, indent=1) + "\n")
+            if sign_key is not None:
+                sign(target, Path(sign_key))
     return record
 
 
@@ -231,8 +269,10 @@ def passes(per_seed: list[dict[str, Any]], tol: dict[str, float], exact: bool = 
     return entries and abs(mean_dp) <= tol["P"] + 1e-9 and abs(mean_df) <= tol["F"] + 1e-9
 
 
-def verification_of(run: dict[str, Any], records: Path | None) -> dict | None:
-    """The passed verification record of this run as it is now, or None (no record, or the run changed)."""
+def verification_of(run: dict[str, Any], records: Path | None, allowed_signers: Path | None = None) -> Checked | None:
+    """What the verification record of this run as it is now shows, recomputed from its evidence
+    (`records.check_evidence`); None where there is no record, the run changed since, the record
+    carries no evidence, or (with `allowed_signers`) no allowed key signed it."""
     if records is None:
         return None
     h = run_sha256(run)
@@ -243,8 +283,13 @@ def verification_of(run: dict[str, Any], records: Path | None) -> dict | None:
         rec = read_json(path)
     except LlitError:
         return None
-    ok = isinstance(rec, dict) and rec.get("passed") is True and isinstance(rec.get("run"), dict) and rec["run"].get("run_sha256") == h
-    return rec if ok else None
+    if not (isinstance(rec, dict) and isinstance(rec.get("run"), dict) and rec["run"].get("run_sha256") == h):
+        return None
+    checked = check_evidence(rec, run)
+    if checked is None or allowed_signers is None:
+        return checked
+    who = signer(path, Path(allowed_signers))
+    return None if who is None else dataclasses.replace(checked, signer=who)
 
 
 def _same_returns(recorded: list | None, fresh: list | None) -> bool | None:

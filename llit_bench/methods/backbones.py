@@ -1,7 +1,7 @@
 """Shipped pre-trained backbones: computed once, committed with their provenance, checked on load.
 
 A pool method's backbone (l2m, llit) is a DT pre-trained on tasks outside the sequence
-(`pretrain.py`). Pre-training it well costs more than a run (`benchmarks/results/backbone_sizing.json`),
+(`pretrain.py`). Pre-training it well costs more than a run (`analysis/results/backbone_sizing.json`),
 so the backbone is trained once and shipped like the language cache: `llit_bench/backbones/<name>.pt`
 (the state dict, fp32) beside `<name>.json`, its record:
 
@@ -37,6 +37,10 @@ from .pretrain import backbone_inputs, backbone_key, norm_sha256
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "backbones"
 SHIPPED: dict[str, str] = {"mt40": "mt40"}
 """pre-training sequence → the shipped backbone's name (`llit_bench/backbones/<name>.pt`)"""
+PINNED_SHA256: dict[str, str] = {"mt40": "573fc65726b7bd182a513ce30598872af64a3003bd74881a46871b3683b5d9da"}
+"""each shipped backbone's weights sha256 (`provenance.state_sha256`), pinned in the package: the
+record beside the weights could be edited with them, this only with a change to the code. A rebuilt
+backbone that is to replace the shipped one needs its new hash here, in the same commit."""
 CHECKED = ("model", "dims", "norm")
 """record entries a run must match to use a backbone (the weights would mean something else)"""
 
@@ -84,8 +88,17 @@ def write_backbone(
     return record
 
 
+def pinned_sha256(path: Path) -> str | None:
+    """The pinned sha256 of the shipped backbone at `path`; None for any other file."""
+    for name, sha in PINNED_SHA256.items():
+        if Path(path).resolve() == shipped_path(name).resolve():
+            return sha
+    return None
+
+
 def _read_backbone(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """The weights at `path` and their record, the tensors checked against the record's sha256."""
+    """The weights at `path` and their record, the tensors checked against the record's sha256 and,
+    for a shipped backbone, against the sha256 pinned in this module."""
     meta = path.with_suffix(".json")
     if not path.exists() or not meta.exists():
         raise LlitError(
@@ -103,6 +116,12 @@ def _read_backbone(path: Path) -> tuple[dict[str, torch.Tensor], dict[str, Any]]
         raise LlitError(
             f"backbone {path}: its weights do not match the sha256 in {meta.name}; "
             f"restore the committed file (git checkout {path}) or rebuild it with `llit-bench backbone build {path.stem}`"
+        )
+    pinned = pinned_sha256(path)
+    if pinned is not None and record["weights_sha256"] != pinned:
+        raise LlitError(
+            f"backbone {path}: its weights and record do not match the sha256 pinned in llit_bench/methods/backbones.py "
+            f"(PINNED_SHA256, {pinned[:16]}…); restore the committed files (git checkout {path} {meta})"
         )
     return state, record
 

@@ -114,6 +114,12 @@ class Method:
         """The setting of this run (LLIT's depends on its description level and the sequence)."""
         return self.setting
 
+    @classmethod
+    def setting_of_record(cls, config: dict[str, Any]) -> str:
+        """The setting of a run of this method whose `config()` recorded `config`: what `validate`
+        checks a result's declared setting against (a result cannot choose its own)."""
+        return cls.setting
+
     def diagnostics(self) -> dict[str, Any]:
         """Method-specific measurements for the result file (e.g. LLIT's ARM quality per task)."""
         return {}

@@ -62,7 +62,7 @@ class L2MConfig(MethodConfig):
     adapter: Literal["ia3", "lora"] = "lora"
     """what each key owns: LoRA adapters on q, v and the first MLP layer (L2M's continual CW10 run's `l2m_lora`), or (IA)^3
     vectors (ml-jku/L2M's `L2MIA3`). LoRA by measurement: on three single cw10 tasks it reached 0.57–0.59 mean late success against
-    (IA)^3's 0.28–0.41 and finetune's 0.56, one seed (benchmarks/results/backbone_sizing.json); results before it ran ia3"""
+    (IA)^3's 0.28–0.41 and finetune's 0.56, one seed (analysis/results/backbone_sizing.json); results before it ran ia3"""
     lora_rank: Annotated[int, AT_LEAST_1] = 8
     """rank of each LoRA adapter (adapter=lora): L2M's `l2m_lora` rank 8"""
 

@@ -69,7 +69,7 @@ class LLITConfig(L2MConfig):
     """training states (with returns-to-go) kept per earlier task for the ARM to replay; 0: none"""
     own_keys: bool = False
     """at evaluation, select only among the keys the evaluated task trained on (≥ 1 % of its batches). On
-    llit-descriptor's cw10 lite v4 seed-0 model it raised P from 0.554 to 0.660 (benchmarks/results/
+    llit-descriptor's cw10 lite v4 seed-0 model it raised P from 0.554 to 0.660 (analysis/results/
     llit_agnostic_final.json); llit-descriptor-own turns it on, llit (task-agnostic) uses the inferred task's keys"""
 
 
@@ -99,6 +99,11 @@ class LLITDescriptorOwnConfig(LLITConfig):
     """at evaluation, select only among the keys the evaluated task trained on (≥ 1 % of its batches)"""
 
 
+def _descriptor_setting(level: str | None, texts: set) -> str:
+    """Text at the `space` level that is one and the same for every task tells nothing: task-agnostic."""
+    return "task-agnostic" if level == "space" and len(texts) == 1 else "task-descriptor"
+
+
 class LLITDescriptor(L2M):
     """LLIT given the evaluated task's text at evaluation (task-descriptor): the upper bound of what the text is worth."""
 
@@ -119,8 +124,13 @@ class LLITDescriptor(L2M):
         self.position_ids = [get_task(t).id for t in get_sequence(self.ctx.sequence)]  # routing_counts' rows
 
     def evaluation_setting(self) -> str:
-        texts = {(lang.content, lang.tips) for lang in self.language}
-        return "task-agnostic" if self.cfg.level == "space" and len(texts) == 1 else "task-descriptor"
+        return _descriptor_setting(self.cfg.level, {(lang.content, lang.tips) for lang in self.language})
+
+    @classmethod
+    def setting_of_record(cls, config):
+        lang = config.get("language") or {}
+        tasks = (lang.get("tasks") or {}).values()
+        return _descriptor_setting(lang.get("level"), {(t.get("content"), t.get("tips")) for t in tasks if isinstance(t, dict)})
 
     def query_dim(self) -> int:
         return self.model_cfg.n_embd + (384 if self.cfg.query_language else 0)

@@ -19,7 +19,7 @@ evaluation the method gets observations only, no task index and no text, and doe
 3. **The inferred task's keys.** Selection is restricted to the keys k̂ chose in at least 1 % of
    its training batches (`protocol/routing.py`'s ownership rule, from the method's own counts).
    Why: under llit-descriptor 13 % of push-wall's final steps ran on later tasks' keys, and barring
-   those keys alone restored its task-end success (benchmarks/results/llit_shaping_ablation.json).
+   those keys alone restored its task-end success (analysis/results/llit_shaping_ablation.json).
 
 The ARM's shaping at evaluation uses k̂'s grounded tips. An unseen task is served by the seen task
 its states resemble most. `diagnostics()["task_inference"]` reports how often single windows of
@@ -60,10 +60,10 @@ class LLITAgnosticConfig(LLITConfig):
     seen task (their mean), or each prototype's own. Full, the default since 2026-12-18: on held-out
     dataset episodes of cw10 with the shipped backbone, 0.969 of steps inferred right against 0.881
     shared (push-wall taken for push 0.17 of its steps against 0.41;
-    benchmarks/results/task_inference_features.json), and on llit's cw10 lite v4 seed-1 final model
-    and episodes P 0.796 ± 0.014 against 0.550 (benchmarks/results/llit_inference_seed1.json).
+    analysis/results/task_inference_features.json), and on llit's cw10 lite v4 seed-1 final model
+    and episodes P 0.796 ± 0.014 against 0.550 (analysis/results/llit_inference_seed1.json).
     Shared over task (the earlier default): on llit-descriptor's seed-0 model, episode accuracy 0.80
-    against 0.55 (benchmarks/results/llit_agnostic_final.json). Results made before the change record
+    against 0.55 (analysis/results/llit_agnostic_final.json). Results made before the change record
     `variance: shared` in their config, and `verify` reruns them with it"""
 
     # a record without `variance` predates the full-covariance default: it ran shared
@@ -92,6 +92,10 @@ class LLIT(LLITDescriptor):
 
     def evaluation_setting(self) -> str:
         return self.setting
+
+    @classmethod
+    def setting_of_record(cls, config):
+        return cls.setting  # observations only at evaluation, whatever its training's text
 
     # -- prototypes ------------------------------------------------------------------------------
     @torch.no_grad()

@@ -7,9 +7,11 @@ Four steps, each a function: `prepare` (datasets, dims, the method and its conte
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -26,7 +28,16 @@ from ..errors import Interrupted, LlitError
 from ..eval import EnvPool, evaluate, evaluation_episodes
 from ..methods import Method, MethodConfig, RunContext, TrainConfig, check_twins, method_class, method_config
 from ..models.dt import DTConfig
-from ..provenance import RUN_PACKAGES, atomic_torch_save, command_line, git_revision, hardware, package_versions
+from ..provenance import (
+    RUN_PACKAGES,
+    atomic_torch_save,
+    command_line,
+    git_revision,
+    hardware,
+    package_versions,
+    progress_interval,
+    remove_stale_temporaries,
+)
 from ..store import accepted_sha256
 from ..tasks import get_sequence, get_task
 from .metrics import compute_metrics, p_standard_error
@@ -168,13 +179,17 @@ def check_config(cfg: RunConfig) -> MethodConfig:
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise LlitError(f"--out {out} is a file; give a folder for the runs")
-    try:
-        for c in [cfg, *twin_configs(cfg)]:
-            c.run_dir().mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise LlitError(
-            f"--out {out}: cannot create {cfg.run_dir()} ({e.strerror or e.__class__.__name__}); give a writable folder"
-        ) from None
+    for c in [cfg, *twin_configs(cfg)]:
+        where = c.run_dir()
+        try:  # a folder that exists but cannot be written would fail at the first checkpoint, after the work
+            where.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=where, prefix=".write-check-"):
+                pass
+        except OSError as e:
+            raise LlitError(
+                f"--out {out}: cannot write in {where} ({e.strerror or e.__class__.__name__}); give a writable folder"
+            ) from None
+        remove_stale_temporaries(where)
     return config
 
 
@@ -197,10 +212,11 @@ def _torch_rng_kept(device: torch.device):
             torch.cuda.set_rng_state(cuda, device)
 
 
-def prepare(cfg: RunConfig, proto: Protocol | None = None) -> PreparedRun:
+def prepare(cfg: RunConfig, proto: Protocol | None = None, config: MethodConfig | None = None) -> PreparedRun:
     """Load and check every dataset once, build the method with its context, set up the sequence.
-    `proto` replaces the protocol file (tests of other schedules; such a result does not validate)."""
-    config = check_config(cfg)
+    `proto` replaces the protocol file (tests of other schedules; such a result does not validate);
+    `config`: what `check_config(cfg)` returned, where the caller has run it."""
+    config = config or check_config(cfg)
     proto = proto or load_protocol(cfg.protocol, cfg.sequence)
     tasks = list(get_sequence(cfg.sequence))
     cards = [get_task(t) for t in tasks]
@@ -346,11 +362,13 @@ def train_and_evaluate(run: PreparedRun, progress: Progress) -> Progress | Stopp
         desc=f"{'+'.join([cfg.method, *cfg.twins])} {cfg.sequence}",
         disable=not cfg.progress,
         file=sys.stderr,
+        mininterval=progress_interval(),
     )
     try:
         for t in range(progress.task, n_tasks):
             if progress.step == 0:
                 t0 = time.perf_counter()
+                bar.set_postfix_str(f"task {t + 1}/{n_tasks}: setting up (an ARM, prototypes, masks)", refresh=True)
                 method.begin_task(t, run.datas[t], delta)
                 method.place()
                 progress.task_setup_seconds += time.perf_counter() - t0  # LLIT: ARM training
@@ -521,7 +539,35 @@ def run(cfg: RunConfig, proto: Protocol | None = None) -> Result | Stopped:
     returns the result."""
     t_start = time.perf_counter()
     git_revision()  # the code this process was loaded from, before the checkout can move on
-    prepared = prepare(cfg, proto)
+    config = check_config(cfg)  # a refused run leaves no folder, and a lock needs one that can be written
+    with ExitStack() as locks:
+        for c in [cfg, *twin_configs(cfg)]:  # before anything is read from or written to the folders
+            locks.enter_context(run_folder_lock(c.run_dir()))
+        return _run_locked(cfg, proto, config, t_start)
+
+
+@contextmanager
+def run_folder_lock(run_dir: Path):
+    """Hold an exclusive lock on `run_dir` itself while a run uses it: a second run of the same
+    method, sequence, protocol and seed under the same --out is refused at once instead of writing
+    over the first one's checkpoints. The lock goes with the process, however it ends, and leaves no
+    file behind."""
+    import fcntl
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(run_dir, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise LlitError(f"{run_dir} is in use by another llit-bench run; wait for it to end or give another --out") from None
+        yield
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock
+
+
+def _run_locked(cfg: RunConfig, proto: Protocol | None, config: MethodConfig, t_start: float) -> Result | Stopped:
+    prepared = prepare(cfg, proto, config)
     progress = load_checkpoint(prepared)
     if progress is not None and cfg.progress:
         print(f"resuming {prepared.run_dir} at task {progress.task}, step {progress.step}", file=sys.stderr)

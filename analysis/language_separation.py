@@ -1,12 +1,12 @@
 """How well each language source tells the cw10 tasks apart: pairwise cosine similarity of their content
 embeddings (all-MiniLM-L6-v2, unit norm), for the shipped LLM cache and the human-written source.
 
-    python benchmarks/language_separation.py [--sequence cw10] [--cache FILE] [--label NAME]
+    python analysis/language_separation.py [--sequence cw10] [--cache FILE] [--label NAME]
 
 Figures per source: the (T, T) similarity matrix, the mean and max over distinct pairs, the most
 similar pair, and how many pairs have identical texts; and the groups of tasks whose LLM inputs
 (observation and action descriptions) are identical, in the sequence and in all of Meta-World. `--cache` reads another LLM cache (a new
-prompt's answers) and stores its row under `--label`. Writes `benchmarks/results/language_separation.json`
+prompt's answers) and stores its row under `--label`. Writes `analysis/results/language_separation.json`
 (rows of earlier calls kept, so "before" and "after" sit side by side).
 """
 

@@ -1,6 +1,6 @@
 """Do a pool method's tasks train on each other's keys? Read from committed results, no run.
 
-    python benchmarks/pool_key_overlap.py [RESULT.json ...]
+    python analysis/pool_key_overlap.py [RESULT.json ...]
 
 A pool method's result records, per task, the share of its training batches that selected each
 key (`method.diagnostics.routing.training`, T × M, rows summing to 1, recorded to 4 decimals). For
@@ -11,7 +11,7 @@ every share is 0 the pool kept the tasks' keys apart while training: no later ta
 what the method forgets is decided only at evaluation, by which keys an episode is routed to (the
 result's `routing.final_hijacks`), and the query's language can change only which free keys a
 task takes. Default: every result of the cw10 lite v4 preview with a pool. Writes
-`benchmarks/results/pool_key_overlap.json`.
+`analysis/results/pool_key_overlap.json`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Task-agnostic llit from llit-descriptor's finished run: the same final model, evaluated without the task.
 
-    python benchmarks/eval_agnostic_llit.py --root ROOT --run RUNS/cw10/lite/llit/seed0
+    python analysis/eval_agnostic_llit.py --root ROOT --run RUNS/cw10/lite/llit/seed0
 
 llit trains exactly as llit-descriptor (its prototypes are fitted under `no_grad` from their own
 random stream and touch nothing else; evaluation consumes no training randomness), so the final
@@ -17,7 +17,7 @@ On the final evaluation's episodes (50 per task) this script evaluates that mode
 `--rows` runs some of them (the file keeps the others' earlier figures).
 
 It gives llit's final row (P) for that seed, not its F and G, which need its task-end evaluations.
-Writes `benchmarks/results/llit_agnostic_final.json`.
+Writes `analysis/results/llit_agnostic_final.json`.
 """
 
 from __future__ import annotations

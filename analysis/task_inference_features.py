@@ -1,6 +1,6 @@
 """Which observation feature lets llit tell the cw10 tasks apart at evaluation? Offline, no training.
 
-    python benchmarks/task_inference_features.py --root ROOT
+    python analysis/task_inference_features.py --root ROOT
 
 llit infers the evaluated task with a sequential Bayes classifier: per seen task a diagonal
 Gaussian prototype of a per-step feature, the evidence summed over the episode's steps so far,
@@ -21,7 +21,7 @@ steps (fewer at the start). Reported per feature: the accuracy of single windows
 decision at every step (what routes each evaluation step), the accuracy at the episode's last step,
 and the two most confused pairs. Dataset episodes are not the evaluation episodes (other goals, the
 experts' actions instead of the model's), so this ranks features; it does not predict success.
-Writes `benchmarks/results/task_inference_features.json`.
+Writes `analysis/results/task_inference_features.json`.
 """
 
 from __future__ import annotations
@@ -156,7 +156,7 @@ def main() -> None:
             "datasets": {d.dataset_id: d.sha256 for d in datas},
         },
         "wall_s": round(time.perf_counter() - t0, 1),
-        "command": "python benchmarks/task_inference_features.py --root ROOT"
+        "command": "python analysis/task_inference_features.py --root ROOT"
         + (f" --windows {args.windows}" if args.windows != 1024 else ""),
         "git_revision": git_revision(),
         "hardware": hardware(),

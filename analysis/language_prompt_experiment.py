@@ -3,10 +3,10 @@ the shipped prompt (which it does not change): the content prompt with four work
 Meta-World tasks outside cw10 (drawer-open, button-press-topdown, door-close, pick-place; the
 three new sentences written by hand from their task-level descriptions) instead of one.
 
-    python benchmarks/language_prompt_experiment.py
+    python analysis/language_prompt_experiment.py
 
-Answers go to `benchmarks/results/language_prompt_experiment.json`; their separation (as
-`language_separation.py` measures it) is added to `benchmarks/results/language_separation.json`
+Answers go to `analysis/results/language_prompt_experiment.json`; their separation (as
+`language_separation.py` measures it) is added to `analysis/results/language_separation.json`
 under `llm-4-examples`. Greedy decoding, the shipped model, cw10 at the task level.
 """
 

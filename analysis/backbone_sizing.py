@@ -8,9 +8,9 @@ warm-up, so the snapshot at n steps is the backbone `pretrain_steps=n` would tra
 
 Phase `runs` then trains l2m on single cw10 tasks from each snapshot (`--set backbone_file=…`) and
 reads each run's task-end success (50 held-out goals): what the pool reaches on a task with that
-backbone. Results: `benchmarks/results/backbone_sizing.json`.
+backbone. Results: `analysis/results/backbone_sizing.json`.
 
-    python benchmarks/backbone_sizing.py pretrain --root /work/minari --out /work/sizing --steps 30000
+    python analysis/backbone_sizing.py pretrain --root /work/minari --out /work/sizing --steps 30000
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def phase_pretrain(args) -> None:
             mt40,
             step,
             seconds=row["seconds"],
-            command="benchmarks/backbone_sizing.py pretrain",
+            command="analysis/backbone_sizing.py pretrain",
         )
         record["snapshots"].append(row)
         print(json.dumps(row), flush=True)

@@ -3,12 +3,12 @@ as the run did (the ARM's shaping of the return-to-go), without the shaping, and
 but with each task's rollouts barred from the keys that later tasks own (a key's owner: the first
 task that selected it in at least 1 % of its training batches, as `protocol/routing.py`).
 
-    PYTHONPATH=<checkout of the run's revision> python benchmarks/eval_without_shaping.py --root ROOT --out RUNS
+    PYTHONPATH=<checkout of the run's revision> python analysis/eval_without_shaping.py --root ROOT --out RUNS
 
 The run's checkpoint after its last task holds the final model and ARM. With shaping, the
 evaluation must reproduce the result's final row exactly (checked); without it, the same
 episodes and model tell how much of each task's final success the shaping by the final ARM gives
-or takes; barring later keys tells how much the steps routed to them cost. Writes `benchmarks/results/llit_shaping_ablation.json`.
+or takes; barring later keys tells how much the steps routed to them cost. Writes `analysis/results/llit_shaping_ablation.json`.
 """
 
 from __future__ import annotations

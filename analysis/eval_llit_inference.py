@@ -1,6 +1,6 @@
 """A finished llit run's final model, evaluated again with another task-inference covariance.
 
-    python benchmarks/eval_llit_inference.py --root ROOT --run RUNS/cw10/lite/llit/seed1 [--rows as_run,full]
+    python analysis/eval_llit_inference.py --root ROOT --run RUNS/cw10/lite/llit/seed1 [--rows as_run,full]
 
 llit's prototypes are fitted under `no_grad` from their own random stream and touch nothing else
 (tests/test_methods.py checks that the model trains the same under every `variance`), so the final
@@ -16,7 +16,7 @@ backbone, frozen the whole run, its prototypes are the same too. On the final ev
   is what inferring the task costs on this seed.
 
 It gives the final row (P) and the episodes' inferred-task confusion, not F or G (they need the
-task-end evaluations: a run with that setting). Writes `benchmarks/results/llit_inference_seed<S>.json`.
+task-end evaluations: a run with that setting). Writes `analysis/results/llit_inference_seed<S>.json`.
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def main() -> None:
         "task_inference": inference,
         "as_run_reproduces_the_result": rows.get("as_run", {}).get("success") == recorded_final if "as_run" in rows else None,
         "seconds": seconds,
-        "command": f"python benchmarks/eval_llit_inference.py --root ROOT --run {run_dir} --rows ROWS (once per group of rows_evaluated)",
+        "command": f"python analysis/eval_llit_inference.py --root ROOT --run {run_dir} --rows ROWS (once per group of rows_evaluated)",
         "git_revision": git_revision(),
         "hardware": hardware(),
         "package_versions": package_versions(["torch", "metaworld", "mujoco"]),
