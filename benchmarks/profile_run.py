@@ -118,13 +118,33 @@ def profile_run(args) -> dict:
     }
 
 
+def _timed_episodes(card, acts, episodes: int, env, step) -> tuple[float, int]:
+    """Seconds inside `step(action) -> (terminated, truncated)` over `episodes` evaluation episodes of
+    `env` with the actions `acts`, and the steps taken."""
+    from llit_bench.envs import evaluation_reset
+
+    seconds, n = 0.0, 0
+    for j in range(episodes):
+        seed, options = evaluation_reset(0, j, card.domain)
+        env.reset(seed=seed, options=options)
+        for a in acts:
+            a = int(a.argmax()) if card.discrete_actions else a
+            t0 = time.perf_counter()
+            term, trunc = step(a)
+            seconds += time.perf_counter() - t0
+            n += 1
+            if term or trunc:
+                break
+    return seconds, n
+
+
 def env_step_split(tasks: list[str], steps: int = 200, episodes: int = 3) -> dict:
     """Per task, µs per env step: the whole `make_env` step, the inner Meta-World step, and within it
     physics (mj_step x frame_skip, mj_rnePostConstraint, mj_forward), observation, reward; the
     bare physics (`mj_step(nstep=frame_skip)` on the same model) is the reference."""
     import mujoco
 
-    from llit_bench.envs import evaluation_reset, make_env
+    from llit_bench.envs import make_env
     from llit_bench.tasks import get_task
 
     out = {}
@@ -146,30 +166,14 @@ def env_step_split(tasks: list[str], steps: int = 200, episodes: int = 3) -> dic
                     return r
 
                 setattr(inner, name, w)
-        n, t_env, t_inner = 0, 0.0, 0.0
+        clip = card.domain == "metaworld"  # MetaWorldTaskEnv.step's clip, which the inner step skips
         inner_step = type(inner).step
-        for j in range(episodes):
-            seed, options = evaluation_reset(0, j, card.domain)
-            env.reset(seed=seed, options=options)
-            for a in acts:
-                a_env = int(a.argmax()) if card.discrete_actions else a
-                t0 = time.perf_counter()
-                _, _, term, trunc, _ = env.step(a_env)
-                t_env += time.perf_counter() - t0
-                n += 1
-                if term or trunc:
-                    break
-        # the inner step alone, same actions and goals
-        for j in range(episodes):
-            seed, options = evaluation_reset(0, j, card.domain)
-            env.reset(seed=seed, options=options)
-            for a in acts:
-                a_env = int(a.argmax()) if card.discrete_actions else a
-                t0 = time.perf_counter()
-                r = inner_step(inner, np.clip(np.asarray(a_env, dtype=np.float32), -1, 1) if card.domain == "metaworld" else a_env)
-                t_inner += time.perf_counter() - t0
-                if r[2] or r[3]:
-                    break
+        t_env, n = _timed_episodes(card, acts, episodes, env, lambda a, e=env: e.step(a)[2:4])
+
+        def inner_only(a, e=inner, step=inner_step, clip=clip):  # the same actions and goals, the inner step alone
+            return step(e, np.clip(np.asarray(a, dtype=np.float32), -1, 1) if clip else a)[2:4]
+
+        t_inner, _ = _timed_episodes(card, acts, episodes, env, inner_only)
         m, d = inner.model, inner.data
         fs = getattr(inner, "frame_skip", 1)
         t0 = time.perf_counter()
