@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # One lane of the reference board's runs: each "METHOD[:TWIN,TWIN]@SEED" in turn, at one frozen
-# revision checked out in WORKTREE, one torch thread, the cw10 datasets of the manifest; each
-# finished run's result.json and figures are copied into this checkout's leaderboards/results/ and
-# committed at once (a machine can be replaced between sessions: nothing that matters stays only
-# on disk). A run cut off resumes from its checkpoint when the lane is started again with the same
-# OUT on the same machine. A failed run is reported and the lane goes on with the next cell.
+# revision checked out in WORKTREE, one torch thread, the datasets of the sequence's manifest; each
+# finished run's result.json and figures are copied into this checkout's leaderboards/results/ (the
+# cw10 lite board's; any other sequence and protocol into leaderboards/results/<sequence>-<protocol>/,
+# the cross-domain draws' mixed-8-s0-lite-xd/) and committed at once (a machine can be replaced
+# between sessions: nothing that matters stays only on disk). A run cut off resumes from its
+# checkpoint when the lane is started again with the same OUT on the same machine. A failed run is reported and the lane goes on with the next cell.
 #
 #   tools/reference_lane.sh WORKTREE OUT "llit:llit-descriptor,llit-descriptor-own@0" "l2m-infer:l2m@1" ...
 #
@@ -20,6 +21,7 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 protocol=${PROTOCOL:-lite}; sequence=${SEQUENCE:-cw10}; root=${ROOT:-$HOME/.minari/datasets}
 set_args=(); [[ -n ${SET:-} ]] && set_args=(--set "$SET")
 tag=${TAG:-}
+results=leaderboards/results; [[ $sequence == cw10 && $protocol == lite ]] || results+="/$sequence-$protocol"
 [[ -n ${SET:-} && -z $tag ]] && { echo "lane: SET needs a TAG for its files (e.g. TAG=-scratch)"; exit 2; }
 revision=$(git -C "$worktree" rev-parse HEAD)
 for cell in "$@"; do
@@ -35,14 +37,14 @@ for cell in "$@"; do
   files=()
   for name in $method ${twins//,/ }; do
     dir="$out/$sequence/$protocol/$name/seed$seed"
-    dest="$repo/leaderboards/results"
+    dest="$repo/$results"
     mkdir -p "$dest"
-    cp "$dir/result.json" "$dest/$name$tag-seed$seed.json"; files+=("leaderboards/results/$name$tag-seed$seed.json")
+    cp "$dir/result.json" "$dest/$name$tag-seed$seed.json"; files+=("$results/$name$tag-seed$seed.json")
     for png in "$dir"/*.png; do
       [[ -e $png ]] || continue
       base=$(basename "$png" .png); suffix=${base#success}; suffix=${suffix#_}
       target="$name$tag-seed$seed${suffix:+-$suffix}.png"
-      cp "$png" "$dest/$target"; files+=("leaderboards/results/$target")
+      cp "$png" "$dest/$target"; files+=("$results/$target")
     done
   done
   for attempt in 1 2 3 4 5; do  # the index may be locked by a commit made by hand meanwhile
