@@ -5,7 +5,8 @@
 # cw10 lite board's; any other sequence and protocol into leaderboards/results/<sequence>-<protocol>/,
 # the cross-domain draws' mixed-8-s0-lite-xd/) and committed at once (a machine can be replaced
 # between sessions: nothing that matters stays only on disk). A run cut off resumes from its
-# checkpoint when the lane is started again with the same OUT on the same machine. A failed run is reported and the lane goes on with the next cell.
+# checkpoint when the lane is started again with the same OUT on the same machine. A failed run is
+# reported and the lane goes on with the next cell.
 #
 #   tools/reference_lane.sh WORKTREE OUT "llit:llit-descriptor,llit-descriptor-own@0" "l2m-infer:l2m@1" ...
 #
