@@ -13,7 +13,7 @@ from llit_bench.data import StateNormalizer, load_task_data
 from llit_bench.data.windows import SequenceDims
 from llit_bench.errors import LlitError
 from llit_bench.methods import build_method
-from llit_bench.methods.backbones import SHIPPED, check_shipped, has_shipped, load_backbone, shipped_path, write_backbone
+from llit_bench.methods.backbones import SERVES, SHIPPED, check_shipped, has_shipped, load_backbone, shipped_path, write_backbone
 from llit_bench.methods.context import RunContext
 from llit_bench.methods.l2m import L2MConfig
 from llit_bench.methods.pretrain import norm_sha256, train_backbone
@@ -97,26 +97,30 @@ def test_backbone_resolution():
         L2MConfig(backbone="shipped", pretrain_sequence="smoke").resolve("smoke")
 
 
-@pytest.mark.skipif(not has_shipped("mt40"), reason="no shipped mt40 backbone in this checkout")
-def test_the_shipped_backbone_matches_its_record_the_manifests_and_a_cw10_run():
+@pytest.mark.parametrize("pre", sorted(SERVES))
+def test_each_shipped_backbone_matches_its_record_the_manifests_and_a_run_it_serves(pre):
     """Against the sources of truth: the tensors against the record, the datasets against
-    datasets/mt40.json, the model against what a cw10 lite run builds (as `runner.run.prepare` does)."""
-    lines = check_shipped(SHIPPED["mt40"])
+    datasets/<set>.json, the model and statistics against what a run of the sequence it serves builds
+    (as `runner.run.prepare` does), and none of that sequence's tasks among its pre-training data."""
+    if not has_shipped(pre):
+        pytest.skip(f"no shipped {pre} backbone in this checkout")
+    lines = check_shipped(SHIPPED[pre])
     assert "matches the file" in lines[1]
-    record = json.loads(shipped_path("mt40").with_suffix(".json").read_text())
-    proto = load_protocol("lite", "cw10")
-    cards = [get_task(t) for t in get_sequence("cw10")]
+    record = json.loads(shipped_path(SHIPPED[pre]).with_suffix(".json").read_text())
+    sequence, protocol = SERVES[pre]
+    proto = load_protocol(protocol, sequence)
+    cards = [get_task(t) for t in get_sequence(sequence)]
     dims = SequenceDims.of(cards)
-    # the committed statistics file serves Meta-World: the normaliser reads no dataset for it
+    # committed statistics files serve every domain of these protocols: the normaliser reads no dataset
     norm = StateNormalizer.for_sequence([SimpleNamespace(card=c) for c in cards], dims.obs_dim, proto.state_statistics)
     model = DTConfig(state_dim=dims.obs_dim, act_dim=dims.act_dim, context=proto.context, max_timestep=dims.max_timestep)
-    ctx = RunContext(TrainConfig(batch_size=proto.batch_size), model, dims, norm, seed=0, sequence="cw10", n_tasks=10)
-    state, loaded = load_backbone(shipped_path("mt40"), ctx)
+    ctx = RunContext(TrainConfig(batch_size=proto.batch_size), model, dims, norm, seed=0, sequence=sequence, n_tasks=len(cards))
+    state, loaded = load_backbone(shipped_path(SHIPPED[pre]), ctx)
     assert loaded == record and record["inputs"]["norm"] == norm_sha256(ctx)
-    assert record["inputs"]["pretrained_on"]["sequence"] == "mt40" and record["steps"] == record["inputs"]["pretrained_on"]["steps"]
-    assert not set(record["inputs"]["pretrained_on"]["datasets"]) & {
-        f"llit/metaworld/{t.split('/')[1]}/expert-v0" for t in get_sequence("cw10")
-    }
+    assert record["inputs"]["pretrained_on"]["sequence"] == pre and record["steps"] == record["inputs"]["pretrained_on"]["steps"]
+    served = set(get_sequence(sequence))  # "metaworld/hammer-v3"; a dataset is "llit/metaworld/hammer-v3/expert-v0"
+    pretrained = {"/".join(d.split("/")[1:3]) for d in record["inputs"]["pretrained_on"]["datasets"]}
+    assert pretrained and not pretrained & served
 
 
 def test_a_snapshot_on_the_way_equals_a_shorter_pre_training(smoke):
