@@ -310,9 +310,11 @@ def _cmd_infer(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     todo = [(t, lv) for t in tasks for lv in levels]
+    texts: dict[str, dict[str, tuple[str, str]]] = {lv: {} for lv in levels}
     for task, level in tqdm(todo, desc="infer", disable=len(todo) < 3, file=sys.stderr):
         cache = Path(args.cache) if args.cache else None
         lang = task_language(task, level, args.backend, cache=cache, refresh=args.refresh, backend_kwargs=kwargs, llm=backend)
+        texts[level][task] = (lang.content, lang.tips)
         if len(todo) >= 3 and not args.show:
             continue
         print(f"# {task} ({level} descriptions, {lang.provenance['content'].get('backend')}: {lang.provenance['content'].get('model')})")
@@ -324,7 +326,23 @@ def _cmd_infer(args: argparse.Namespace) -> int:
             print("grounding (dimension: bound tip, cosine):")
             for i, (text, sim) in enumerate(zip(g.texts, g.similarity)):
                 print(f"  {i:2d} {text}  [{sim:.2f}]")
+    for level, by_task in texts.items():
+        if len(by_task) >= 2:
+            print(shared_texts(level, by_task))
     return 0
+
+
+def shared_texts(level: str, by_task: dict[str, tuple[str, str]]) -> str:
+    """One line: how many distinct (content, tips) texts the tasks get at `level`, and which tasks
+    share one (a method told the text cannot tell those apart by it; the setting rule counts the same)."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for task, text in by_task.items():
+        groups.setdefault(text, []).append(task)
+    if len(groups) == 1:
+        return f"{level}-level text: one and the same for all {len(by_task)} tasks"
+    shared = [ts for ts in groups.values() if len(ts) > 1]
+    line = f"{level}-level text: {len(groups)} distinct over {len(by_task)} tasks"
+    return line + ("; the same text for " + "; ".join(", ".join(ts) for ts in shared) if shared else "")
 
 
 def _leaderboard_validate(args: argparse.Namespace) -> int:

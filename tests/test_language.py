@@ -234,3 +234,22 @@ def test_local_backend_generates_real_text(tmp_path):
     assert len(lang.content.split()) >= 3 and lang.tips.startswith("1. ")
     assert lang.provenance["tips"]["model"].startswith("HuggingFaceTB/SmolLM2-135M-Instruct")
     assert json.loads((tmp_path / "c.json").read_text())["entries"]
+
+
+def test_infer_says_which_tasks_of_a_sequence_share_a_text(capsys):
+    """The count is the setting rule's: distinct (content, tips) pairs, from the shipped cache."""
+    from llit_bench.cli import main, shared_texts
+    from llit_bench.tasks import get_sequence
+
+    assert main(["infer", "--sequence", "cw10", "--level", "task", "--no-grounding"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    texts = {t: task_language(t, "task", "local", cache=SHIPPED_CACHE, generate=False) for t in get_sequence("cw10")}
+    pairs = {t: (x.content, x.tips) for t, x in texts.items()}
+    assert line.startswith(f"task-level text: {len(set(pairs.values()))} distinct over 10 tasks")
+    for a in pairs:
+        twins = [b for b in pairs if b != a and pairs[b] == pairs[a]]
+        assert (f"{a}, {twins[0]}" in line or f"{twins[0]}, {a}" in line) if twins else a not in line
+    assert shared_texts("space", {"a": ("x", "y"), "b": ("x", "y")}) == "space-level text: one and the same for all 2 tasks"
+    assert shared_texts("task", {"a": ("x", "y"), "b": ("x", "z"), "c": ("x", "y")}) == (
+        "task-level text: 2 distinct over 3 tasks; the same text for a, c"
+    )
