@@ -634,3 +634,19 @@ def test_the_fresh_goal_cell_gives_the_gap_to_p_and_flags_one_beyond_twice_its_e
     one = (0.9 * 0.1 / 50 * tasks) ** 0.5 / tasks, (0.5 * 0.5 / 50 * tasks) ** 0.5 / tasks  # each seed's P_se, fixed and fresh
     assert mean == pytest.approx(0.5) and gap == pytest.approx(0.4) and se == pytest.approx((3 * (one[0] ** 2 + one[1] ** 2)) ** 0.5 / 3)
     assert _fmt_fresh((mean, gap, se)).endswith(", fitted?)") and "fitted" not in _fmt_fresh((0.88, 0.02, 0.02))
+
+
+def test_a_board_row_with_no_rerun_says_no_under_a_tight_protocol(tmp_path):
+    """Under lite the pooled bound is below 1, so the pooled check must not average an empty set."""
+    import warnings
+    from pathlib import Path
+
+    from llit_bench.leaderboard.build import verified_cell
+
+    repo = Path(__file__).resolve().parent.parent
+    sub = json.loads((repo / "leaderboards/submissions/finetune-smoke-smoke.json").read_text())
+    sub["protocol"] = "lite"
+    (tmp_path / "records").mkdir()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert verified_cell(sub, tmp_path / "records") == "no"

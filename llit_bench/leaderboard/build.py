@@ -72,6 +72,8 @@ def verified_cell(sub: dict, records: Path | None, allowed_signers: Path | None 
     bounds and their mean ΔP and ΔF within the pooled bounds of `verify.tolerances` (a bound on P of
     1 or more cannot fail, so then only exact reruns count). Says who signed, or "unsigned"."""
     checks = [c for r in sub["runs"] if (c := verification_of(r, records, allowed_signers)) is not None]
+    if not checks:  # nothing rerun yet (and no mean of nothing to take)
+        return "no"
     proto = load_protocol(sub["protocol"])
     tol = tolerances(proto.eval_episodes, len(sub["runs"][0]["sequence"]["tasks"]), max(1, len(checks)), proto.end_episodes)
     noisy = [c for c in checks if not c.exact]
