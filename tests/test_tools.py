@@ -34,4 +34,6 @@ def test_the_results_table_groups_a_methods_seeds_by_its_record(tmp_path):
     rows = table.rows(tmp_path)
     assert [r["method"] for r in rows] == ["finetune"] and [x["seed"] for x in rows[0]["runs"]] == [0, 1, 2]
     P = ", ".join(f"{r['metrics']['P']:.3f}" for r in sub["runs"])
-    assert table.markdown(rows).splitlines()[2].startswith(f"| finetune | {sub['runs'][0]['method']['setting']} | 0, 1, 2 | {P} |")
+    assert (
+        table.markdown(rows).splitlines()[2].startswith(f"| finetune | {sub['runs'][0]['method']['setting']} | scratch | 0, 1, 2 | {P} |")
+    )

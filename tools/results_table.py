@@ -24,7 +24,9 @@ def rows(folder: Path) -> list[dict]:
         if "success_matrix" not in doc:
             continue
         m = doc["method"]
-        row = by_method.setdefault(m["name"], {"method": m["name"], "setting": m.get("setting", "?"), "runs": []})
+        extra = (m["config"].get("train") or {}).get("extra") or {}
+        init = str(extra.get("init") or extra.get("backbone") or "scratch")  # as the boards say it (leaderboard.build)
+        row = by_method.setdefault(m["name"], {"method": m["name"], "setting": m.get("setting", "?"), "init": init, "runs": []})
         fresh = (doc.get("fresh_goals") or {}).get("P")
         row["runs"].append(
             {
@@ -45,11 +47,13 @@ def markdown(table: list[dict]) -> str:
     def each(row: dict, key: str) -> str:
         return ", ".join("–" if r[key] is None else f"{r[key]:.3f}" for r in row["runs"])
 
-    lines = ["| method | setting | seeds | P | P fresh | F | revision |", "|---|---|---|---|---|---|---|"]
+    lines = ["| method | setting | init | seeds | P | P fresh | F | revision |", "|---|---|---|---|---|---|---|---|"]
     for r in table:
         seeds = ", ".join(str(x["seed"]) for x in r["runs"])
         revs = ", ".join(dict.fromkeys(x["rev"] for x in r["runs"]))
-        lines.append(f"| {r['method']} | {r['setting']} | {seeds} | {each(r, 'P')} | {each(r, 'fresh')} | {each(r, 'F')} | {revs} |")
+        lines.append(
+            f"| {r['method']} | {r['setting']} | {r['init']} | {seeds} | {each(r, 'P')} | {each(r, 'fresh')} | {each(r, 'F')} | {revs} |"
+        )
     return "\n".join(lines)
 
 

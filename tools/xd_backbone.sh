@@ -10,7 +10,8 @@
 # Afterwards, to ship it: add the set to SHIPPED and its sha256 to PINNED_SHA256 in
 # llit_bench/methods/backbones.py, in the same commit as llit_bench/backbones/<set>.{pt,json}.
 #
-#   tools/xd_backbone.sh DRAW [STEPS]   # about 10 min of collection (mt40 once) and 30-45 min of pre-training on 2 cores
+#   tools/xd_backbone.sh DRAW [STEPS]   # about 10 min of collection (mt40 once), then pre-training on one torch thread
+# (one thread: beside a reference lane, two threads would spin-wait against it and run 4x slower)
 set -euo pipefail
 draw=${1:?give the draw, mixed-8-s0 or mixed-8-s2}; steps=${2:-15000}
 repo=$(cd "$(dirname "$0")/.." && pwd)
@@ -26,4 +27,4 @@ done
 llit-bench datasets add-variant "datasets/$pre.json" --root "$portable"
 llit-bench datasets add-variant datasets/mt40.json --root "$portable"
 LLIT_BENCH_NUMERICS=portable llit-bench datasets verify "datasets/$pre.json" --root "$portable" --strict
-LLIT_BENCH_NUMERICS=portable OMP_NUM_THREADS=2 llit-bench backbone build "$pre" --steps "$steps" --root "$portable" --out llit_bench/backbones
+LLIT_BENCH_NUMERICS=portable OMP_NUM_THREADS=1 llit-bench backbone build "$pre" --steps "$steps" --root "$portable" --out llit_bench/backbones
