@@ -137,9 +137,32 @@ def test_a_snapshot_on_the_way_equals_a_shorter_pre_training(smoke):
 def test_backbone_check_command_reports_the_shipped_record(capsys):
     assert main(["backbone", "check", "mt40"]) == 0
     out = capsys.readouterr().out
-    assert "steps on mt40 (40 datasets, all as in datasets/mt40.json)" in out and "matches the file" in out
+    assert "steps on mt40 (40 datasets, all as in datasets/mt40.json: reference bytes)" in out and "matches the file" in out
     assert main(["backbone", "check", "nope"]) == 2
-    assert "no shipped backbone 'nope' (shipped: mt40)" in capsys.readouterr().err
+    assert f"no shipped backbone 'nope' (shipped: {', '.join(sorted(SHIPPED.values()))})" in capsys.readouterr().err
+
+
+def test_a_portable_build_checks_against_its_datasets_kernel_variant(smoke, smoke_datasets, tmp_path, monkeypatch):
+    """A backbone pre-trained on the Haswell-kernel bytes (portable numerics) matches the manifest
+    through the entries' `sha256_by_blas`; bytes the manifest does not accept at all are refused."""
+    from llit_bench.methods import backbones
+
+    datas, ctx = smoke
+    monkeypatch.setattr(backbones, "SHIPPED_DIR", tmp_path)
+    write_backbone(tmp_path / "smoke-bb.pt", _trained_state(ctx()), ctx(), "smoke", datas, 7, seconds=1.0, command="test")
+    manifests = tmp_path / "manifests"
+    manifests.mkdir()
+    doc = json.loads(smoke_datasets[1].read_text())  # the manifest of the datasets it was trained on
+    for e in doc["datasets"]:  # as if these bytes were a kernel's variant of other reference bytes
+        e["sha256_by_blas"], e["sha256"] = {"Haswell": e["sha256"]}, "f" * 64
+    (manifests / "smoke.json").write_text(json.dumps(doc))
+    lines = check_shipped("smoke-bb", manifests)
+    assert "all as in" in lines[0] and "blas:Haswell bytes" in lines[0]
+    for e in doc["datasets"]:
+        e["sha256_by_blas"] = {"Haswell": "e" * 64}
+    (manifests / "smoke.json").write_text(json.dumps(doc))
+    with pytest.raises(LlitError, match="pre-trained on datasets that differ from"):
+        check_shipped("smoke-bb", manifests)
 
 
 def test_build_pre_trains_again_and_says_whether_the_weights_match(smoke_datasets, tmp_path, monkeypatch, capsys):

@@ -184,7 +184,7 @@ built under: each cross-domain draw has its own, outside its tasks (`tasks.XD_DR
 def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]:
     """Check a shipped backbone against its record and the committed manifests; lines to print.
     Raises on the first mismatch (the one-line error names it)."""
-    from ..store import manifest_entries, manifest_path
+    from ..store import accepted_sha256, manifest_entries, manifest_path
 
     path = shipped_path(name)
     if not path.with_suffix(".json").exists():
@@ -192,8 +192,9 @@ def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]
     _, record = _read_backbone(path)
     sequence = record["sequence"]
     entries = manifest_entries(manifest_path(sequence, manifest_dir))
+    accepted = {d: accepted_sha256(e) for d, e in entries.items()}  # the reference bytes, or a kernel's (portable builds)
     used = record["inputs"]["pretrained_on"]["datasets"]
-    wrong = sorted(d for d, sha in used.items() if entries.get(d, {}).get("sha256") != sha)
+    wrong = sorted(d for d, sha in used.items() if sha not in accepted.get(d, {}))
     missing = sorted(set(entries) - set(used))
     if wrong or missing:
         raise LlitError(
@@ -202,8 +203,8 @@ def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]
         )
     return [
         f"{name}: {record['parameters']:,} parameters, {record['steps']} steps on {sequence} ({len(used)} datasets, "
-        f"all as in {manifest_path(sequence, manifest_dir)}), {record['seconds']:.0f} s of wall time to pre-train"
-        + (" (see the record's note)" if record.get("note") else ""),
+        f"all as in {manifest_path(sequence, manifest_dir)}: {' and '.join(sorted({accepted[d][sha] for d, sha in used.items()}))} bytes), "
+        f"{record['seconds']:.0f} s of wall time to pre-train" + (" (see the record's note)" if record.get("note") else ""),
         f"weights sha256 {record['weights_sha256']} (matches the file); built "
         + (f"at {record['git_revision']}" if record.get("git_revision") else "outside a git checkout")
         + f" by `{record['command']}`",
