@@ -212,6 +212,19 @@ def test_validate_refuses_a_shipped_backbone_other_than_the_pinned_one():
     assert "is not the shipped mt40 backbone's pinned 573fc65726b7bd18" in problem
 
 
+def test_validate_refuses_another_sequences_shipped_backbone(monkeypatch):
+    """Pinned weights are not enough: a cw10 run must have started from mt40's (another set's, such as
+    a cross-domain draw's, saw other tasks)."""
+    from llit_bench.leaderboard.validate import result_problems
+    from llit_bench.methods import backbones
+
+    monkeypatch.setitem(backbones.PINNED_SHA256, "other-bb", "cd" * 32)
+    run = json.loads((REPO / "leaderboards/archive/lite-v4/submissions/llit-descriptor-cw10-lite.json").read_text())["runs"][0]
+    run["method"]["config"]["pretrained_on"] |= {"name": "other-bb", "weights_sha256": "cd" * 32}
+    (problem,) = [p for p in result_problems(run) if "pretrained_on" in p]
+    assert problem.endswith("pretrained_on.name: 'other-bb' is not the backbone of cw10 ('mt40')")
+
+
 def _cw10_ctx(seed: int = 0) -> RunContext:
     proto = load_protocol("lite", "cw10")
     cards = [get_task(t) for t in get_sequence("cw10")]

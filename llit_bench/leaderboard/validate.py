@@ -269,8 +269,10 @@ def submission_problems(sub: dict, manifest_dir: str | Path = "datasets", min_se
 
 
 def _backbone_problems(r: Result, where: str) -> list[str]:
-    """A run that says it started from a shipped backbone must name its pinned weights (`PINNED_SHA256`)."""
-    from ..methods.backbones import PINNED_SHA256
+    """A run that says it started from a shipped backbone must name its sequence's (the one pre-trained
+    outside its tasks, `tasks.PRETRAINING_SETS`) and that backbone's pinned weights (`PINNED_SHA256`)."""
+    from ..methods.backbones import PINNED_SHA256, SHIPPED
+    from ..tasks import PRETRAINING_SETS
 
     pre = (r.method.config or {}).get("pretrained_on")
     if not isinstance(pre, dict) or pre.get("source") != "shipped":
@@ -278,6 +280,9 @@ def _backbone_problems(r: Result, where: str) -> list[str]:
     pinned = PINNED_SHA256.get(pre.get("name"))
     if pinned is None:
         return [f"{where}method.config.pretrained_on.name: {pre.get('name')!r} is not a shipped backbone ({', '.join(PINNED_SHA256)})"]
+    own = SHIPPED.get(PRETRAINING_SETS.get(r.sequence.name, ""))
+    if pre["name"] != own:  # the other draw's backbone was pre-trained on some of this draw's tasks
+        return [f"{where}method.config.pretrained_on.name: {pre['name']!r} is not the backbone of {r.sequence.name} ({own!r})"]
     if pre.get("weights_sha256") != pinned:
         return [
             f"{where}method.config.pretrained_on.weights_sha256: {str(pre.get('weights_sha256'))[:16]}… is not the shipped "
