@@ -137,7 +137,7 @@ def test_a_snapshot_on_the_way_equals_a_shorter_pre_training(smoke):
 def test_backbone_check_command_reports_the_shipped_record(capsys):
     assert main(["backbone", "check", "mt40"]) == 0
     out = capsys.readouterr().out
-    assert "steps on mt40 (40 datasets, all as in datasets/mt40.json: reference bytes)" in out and "matches the file" in out
+    assert "steps on mt40 (40 datasets, all as in datasets/mt40.json: 40 reference bytes)" in out and "matches the file" in out
     assert main(["backbone", "check", "nope"]) == 2
     assert f"no shipped backbone 'nope' (shipped: {', '.join(sorted(SHIPPED.values()))})" in capsys.readouterr().err
 
@@ -157,7 +157,7 @@ def test_a_portable_build_checks_against_its_datasets_kernel_variant(smoke, smok
         e["sha256_by_blas"], e["sha256"] = {"Haswell": e["sha256"]}, "f" * 64
     (manifests / "smoke.json").write_text(json.dumps(doc))
     lines = check_shipped("smoke-bb", manifests)
-    assert "all as in" in lines[0] and "blas:Haswell bytes" in lines[0]
+    assert f"all as in {manifests / 'smoke.json'}: {len(doc['datasets'])} Haswell-kernel bytes)" in lines[0]
     for e in doc["datasets"]:
         e["sha256_by_blas"] = {"Haswell": "e" * 64}
     (manifests / "smoke.json").write_text(json.dumps(doc))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -181,6 +182,12 @@ SERVES: dict[str, tuple[str, str]] = {
 built under: each cross-domain draw has its own, outside its tasks (`tasks.XD_DRAWS`)."""
 
 
+def _bytes_kinds(labels: list[str]) -> str:
+    """ "40 Haswell-kernel, 3 reference = Haswell-kernel bytes" from `accepted_sha256`'s labels."""
+    counts = Counter(" = ".join("reference" if p == "reference" else f"{p.split(':', 1)[1]}-kernel" for p in x.split(", ")) for x in labels)
+    return ", ".join(f"{n} {kind}" for kind, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))) + " bytes"
+
+
 def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]:
     """Check a shipped backbone against its record and the committed manifests; lines to print.
     Raises on the first mismatch (the one-line error names it)."""
@@ -203,7 +210,7 @@ def check_shipped(name: str, manifest_dir: str | Path = "datasets") -> list[str]
         )
     return [
         f"{name}: {record['parameters']:,} parameters, {record['steps']} steps on {sequence} ({len(used)} datasets, "
-        f"all as in {manifest_path(sequence, manifest_dir)}: {' and '.join(sorted({accepted[d][sha] for d, sha in used.items()}))} bytes), "
+        f"all as in {manifest_path(sequence, manifest_dir)}: {_bytes_kinds([accepted[d][sha] for d, sha in used.items()])}), "
         f"{record['seconds']:.0f} s of wall time to pre-train" + (" (see the record's note)" if record.get("note") else ""),
         f"weights sha256 {record['weights_sha256']} (matches the file); built "
         + (f"at {record['git_revision']}" if record.get("git_revision") else "outside a git checkout")
