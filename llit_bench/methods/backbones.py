@@ -37,9 +37,13 @@ from .context import RunContext
 from .pretrain import backbone_inputs, backbone_key, norm_sha256
 
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "backbones"
-SHIPPED: dict[str, str] = {"mt40": "mt40"}
+SHIPPED: dict[str, str] = {"mt40": "mt40", "mt40-xd-s0": "mt40-xd-s0", "mt40-xd-s2": "mt40-xd-s2"}
 """pre-training sequence → the shipped backbone's name (`llit_bench/backbones/<name>.pt`)"""
-PINNED_SHA256: dict[str, str] = {"mt40": "573fc65726b7bd182a513ce30598872af64a3003bd74881a46871b3683b5d9da"}
+PINNED_SHA256: dict[str, str] = {
+    "mt40": "573fc65726b7bd182a513ce30598872af64a3003bd74881a46871b3683b5d9da",
+    "mt40-xd-s0": "2cc6e8dbd645d5b6cc4e3a6c4a2edc44b39095b60d4c3daa8272ca754c437ff2",
+    "mt40-xd-s2": "d446085c48f4aa2a82afb4cd7ac2736f74950bca2e7982e92b5b41783996c5fa",
+}
 """each shipped backbone's weights sha256 (`provenance.state_sha256`), pinned in the package: the
 record beside the weights could be edited with them, this only with a change to the code. A rebuilt
 backbone that is to replace the shipped one needs its new hash here, in the same commit."""
