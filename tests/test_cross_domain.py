@@ -123,6 +123,6 @@ def test_a_draws_pre_training_set_is_mt40_and_its_held_out_tasks_and_its_manifes
         entries = manifest_entries(manifest_path(name))
         assert sorted(e["task"] for e in entries.values()) == sorted(get_sequence(name))
         assert all(entries[k] == source[k] for k in entries)
-    # nothing shipped for it yet: l2m pre-trains on it
+    # its backbone is shipped: l2m starts from it, pre-trained on this set
     cfg = L2MConfig().resolve(draw)
-    assert (cfg.backbone, cfg.pretrain_sequence) == ("pretrain", pre)
+    assert (cfg.backbone, cfg.pretrain_sequence) == ("shipped", pre)
