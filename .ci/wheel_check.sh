@@ -18,7 +18,7 @@ llit="$work/venv/bin/llit-bench"
 "$llit" --version
 "$llit" collect --sequence smoke --no-progress
 "$llit" datasets verify            # against the package's reference manifests; exit 1 on any mismatch
-"$llit" backbone check mt40
+for b in mt40 mt40-xd-s0 mt40-xd-s2; do "$llit" backbone check "$b"; done  # each shipped backbone against the packaged manifests
 "$llit" run --method finetune --sequence smoke --protocol smoke --no-progress
 "$llit" leaderboard pack runs/smoke/smoke/finetune/seed0/result.json -o subs/finetune-smoke-smoke.json --min-seeds 1
 "$llit" leaderboard build --submissions subs --out boards --min-seeds 1
