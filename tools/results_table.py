@@ -13,7 +13,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from llit_bench.leaderboard.build import SETTING_ORDER  # noqa: E402  (the boards' order of settings)
+from llit_bench.leaderboard.build import SETTING_ORDER, init_of  # noqa: E402  (the boards' order and init)
 
 
 def rows(folder: Path) -> list[dict]:
@@ -24,9 +24,9 @@ def rows(folder: Path) -> list[dict]:
         if "success_matrix" not in doc:
             continue
         m = doc["method"]
-        extra = (m["config"].get("train") or {}).get("extra") or {}
-        init = str(extra.get("init") or extra.get("backbone") or "scratch")  # as the boards say it (leaderboard.build)
-        row = by_method.setdefault(m["name"], {"method": m["name"], "setting": m.get("setting", "?"), "init": init, "runs": []})
+        row = by_method.setdefault(
+            m["name"], {"method": m["name"], "setting": m.get("setting", "?"), "init": init_of(m["config"]), "runs": []}
+        )
         fresh = (doc.get("fresh_goals") or {}).get("P")
         row["runs"].append(
             {

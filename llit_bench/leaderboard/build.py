@@ -66,6 +66,12 @@ def _aggregate(values: list[float]) -> tuple[float, float, float, float]:
     return (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0, *bootstrap_interval(v))
 
 
+def init_of(config: dict) -> str:
+    """Where a run's DT started, from its method config: a pool method's frozen backbone, or a whole DT's start."""
+    extra = (config.get("train") or {}).get("extra") or {}
+    return str(extra.get("init") or extra.get("backbone") or "scratch")
+
+
 def verified_cell(sub: dict, records: Path | None, allowed_signers: Path | None = None) -> str:
     """How many of the submission's runs a rerun verified, from the records' evidence (`records.py`):
     exact reruns count; reruns that are not exact count only if every one is within its entries'
@@ -112,8 +118,7 @@ def summarise(sub: dict, references: dict | None = None, records: Path | None = 
     elif lang is not None:  # task-agnostic llit: the language shapes training; evaluation sees observations only
         marks.append(f"language in training only ({lang.get('level', '?')} level, {'/'.join(sources)})")
     row["marks"] = ", ".join(marks)
-    extra = (first.config.get("train") or {}).get("extra") or {}
-    row["init"] = str(extra.get("init") or extra.get("backbone") or "scratch")  # a pool method's frozen backbone, or a whole DT's start
+    row["init"] = init_of(first.config)
     row["P_fresh"] = _fresh_gap(runs)
     row["hardware"] = "; ".join(dict.fromkeys(machine_of(r.hardware) for r in runs))  # each kind the seeds ran on
     row["verified"] = verified_cell(sub, records, allowed_signers)
